@@ -44,16 +44,17 @@ class RobosuiteEnv(BenchEnv):
             import robosuite
             from robosuite.controllers import load_composite_controller_config
 
-            # Object geometry (e.g. TwoArmHandover's hammer handle, 10-25 cm) is drawn from numpy's
-            # global RNG once, when the env is built (hard_reset=False): seed it so every worker
-            # process builds the same objects and results are reproducible.
-            np.random.seed(0)
+            # robosuite 1.5 draws everything random (object geometry such as TwoArmHandover's
+            # 10-25 cm hammer handle, placements, robot init noise) from one Generator, env.rng,
+            # shared by reference with its placement samplers. seed=0 fixes the geometry, drawn
+            # once at build (hard_reset=False), so every worker process builds the same objects.
             self.env = robosuite.make(
                 self.task.env_name, robots=["Panda", "Panda"], env_configuration="parallel",
                 controller_configs=load_composite_controller_config(controller="BASIC"),
                 has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False,
                 control_freq=self.suite.fps, horizon=10_000, ignore_done=True,
                 hard_reset=False,  # reuse one MjModel across resets (ours holds renderer + snapshot)
+                seed=0,
             )
         self.env.reset()
         self.model, self.data = self.env.sim.model._model, self.env.sim.data._data
@@ -72,8 +73,9 @@ class RobosuiteEnv(BenchEnv):
 
     # ---- physics ------------------------------------------------------------------------------
     def _reset_sim(self, seed: int) -> None:
-        # robosuite draws object placements from numpy's global RNG; seed it for this episode.
-        np.random.seed(int(seed) % (2**32))
+        # Re-seed robosuite's Generator in place (its samplers hold the same object), so the
+        # placement depends on the episode seed only, not on earlier episodes in this process.
+        self.env.rng.bit_generator.state = np.random.default_rng(int(seed)).bit_generator.state
         self.env.deterministic_reset = False
         self._obs = self.env.reset()
         self.expert.reset()
