@@ -58,6 +58,10 @@ class PhaseExpert:
     """Base: subclasses implement `targets(phase) -> (ArmTarget, ArmTarget, tol, budget)`."""
 
     n_phases: int
+    final_phase: int | None = None  # the phase the episode ends in (default: the last)
+    # Phases that also end when the arms' summed distance to their targets has not improved by
+    # 2 mm for this many steps (an unreachable target would otherwise burn the whole budget).
+    stall_steps: dict[int, int] = {}
 
     def __init__(self, env) -> None:
         self.env = env
@@ -65,16 +69,26 @@ class PhaseExpert:
 
     def reset(self) -> None:
         self.phase, self.t_phase, self.r0, self.r1 = 0, 0, None, None
+        self._best, self._best_t = np.inf, 0
+
+    def next_phase(self, phase: int) -> int:
+        return phase + 1
 
     def act(self) -> np.ndarray:
         env = self.env
         if self.r0 is None:  # reference orientations: the arms' start pose (pointing down)
             self.r0, self.r1 = env.eef_mat(0), env.eef_mat(1)
+        final = self.n_phases - 1 if self.final_phase is None else self.final_phase
         while True:
             t0, t1, tol, budget = self.targets(self.phase)
-            close = all(np.linalg.norm(t.pos - env.eef_pos(a)) < tol for a, t in ((0, t0), (1, t1)))
-            if self.phase < self.n_phases - 1 and (close or self.t_phase >= budget):
-                self.phase, self.t_phase = self.phase + 1, 0
+            err = [float(np.linalg.norm(t.pos - env.eef_pos(a))) for a, t in ((0, t0), (1, t1))]
+            if sum(err) < self._best - 0.002:
+                self._best, self._best_t = sum(err), self.t_phase
+            limit = self.stall_steps.get(self.phase)
+            stalled = limit is not None and self.t_phase - self._best_t >= limit
+            if self.phase != final and (max(err) < tol or self.t_phase >= budget or stalled):
+                self.phase, self.t_phase = self.next_phase(self.phase), 0
+                self._best, self._best_t = np.inf, 0
                 continue
             break
         self.t_phase += 1
@@ -165,7 +179,13 @@ class HandoverExpert(PhaseExpert):
     is symmetric) so the wrist never turns further than needed.
     """
 
-    n_phases = 10
+    n_phases = 11  # 0-9 in order; 10 = arm 1 backs off after a missed grasp, then retries from 5
+    final_phase = 9
+    stall_steps = {4: 30}  # the carry: some hammer poses put arm 0's hold point out of reach
+    max_regrasps = 2
+    # Yaw (rad) from the start pose that arm 0's wrist reaches at the grasp and the handover
+    # (measured: -60 deg already misses by 2 cm, -90 deg by 22 cm; up to +180 deg is fine).
+    wrist_yaw_range = (np.radians(-40.0), np.radians(170.0))
     mid = np.array([-0.15, -0.02, 1.02])  # handle centre at the handover, reachable by both arms
     free_dir = np.array([0.0, 1.0, 0.0])  # handle's free end points at arm 1 for the handover
 
@@ -173,15 +193,28 @@ class HandoverExpert(PhaseExpert):
         super().reset()
         self._latch: dict = {}
         self._finger_yaw: list[float] | None = None
+        self._regrasps = 0
+
+    def next_phase(self, phase: int) -> int:
+        # After arm 1 closed (phase 7): if it missed the handle, arm 0 keeps holding and arm 1
+        # backs off and tries again from its pre-grasp pose with freshly computed grasp points.
+        if phase == 7 and self._regrasps < self.max_regrasps and not self.env.env._get_task_info()[1]:
+            self._regrasps += 1
+            return 10
+        if phase == 10:
+            for key in ("g1", "r1g"):
+                self._latch.pop(key, None)
+            return 5
+        return phase + 1
 
     def _once(self, key: str, fn):
         if key not in self._latch:
             self._latch[key] = np.array(fn(), dtype=np.float64)
         return self._latch[key]
 
-    def _grasp_rot(self, arm: int, axis: np.ndarray) -> np.ndarray:
-        """Reference (start, pointing down) orientation yawed so the finger closing direction
-        is perpendicular to the horizontal `axis`."""
+    def _grasp_yaw(self, arm: int, axis: np.ndarray) -> float:
+        """Yaw (rad, within +-90 deg) from the arm's start orientation (pointing down) that turns
+        the finger closing direction perpendicular to the horizontal `axis`."""
         if self._finger_yaw is None:  # finger closing direction at the start pose, per arm
             d = self.env.data
             self._finger_yaw = []
@@ -190,8 +223,44 @@ class HandoverExpert(PhaseExpert):
                      - d.xpos[self.env.model.body(f"gripper{a}_right_rightfinger").id])
                 self._finger_yaw.append(float(np.arctan2(v[1], v[0])))
         want = np.arctan2(axis[1], axis[0]) + np.pi / 2
-        dyaw = (want - self._finger_yaw[arm] + np.pi / 2) % np.pi - np.pi / 2
-        return Rotation.from_euler("z", dyaw).as_matrix() @ (self.r0 if arm == 0 else self.r1)
+        return float((want - self._finger_yaw[arm] + np.pi / 2) % np.pi - np.pi / 2)
+
+    def _plan_arm0(self, axis_h: np.ndarray) -> tuple[float, float]:
+        """Arm 0's grasp yaw and carry turn (rad). The gripper is symmetric, so the grasp may
+        also be taken 180 deg round; pick the pair that keeps the wrist inside the yaw range it
+        can reach and turns the free end as close to `free_dir` as that range allows."""
+        g0 = self._grasp_yaw(0, axis_h)
+        free = -axis_h
+        need = np.arctan2(self.free_dir[1], self.free_dir[0]) - np.arctan2(free[1], free[0])
+        need = (need + np.pi) % (2 * np.pi) - np.pi
+        lo, hi = self.wrist_yaw_range
+        best = None
+        for g in (g0, g0 + np.pi, g0 - np.pi):
+            if not lo <= g <= hi:
+                continue
+            for turn in (need, need - 2 * np.pi, need + 2 * np.pi):
+                # Keep |turn| under 175 deg so the shortest-rotation step follows the turn's way.
+                done = float(np.clip(g + turn, lo, hi, ) - g)
+                done = float(np.clip(done, -np.radians(175), np.radians(175)))
+                cost = (abs(turn - done), abs(g) + abs(done))
+                if best is None or cost < best[0]:
+                    best = (cost, g, done)
+        assert best is not None  # g0 in [-90, 90] deg: g0 or g0 + 180 deg is always in range
+        return best[1], best[2]
+
+    def _yaw1(self, axis_h: np.ndarray) -> float:
+        """Arm 1's grasp yaw, kept continuous: with the free end turned to +y the wrapped yaw
+        sits at the +-90 deg seam, and flipping between the two would spin the wrist forever.
+        Arm 1's tilted wrist reaches -120..+180 deg, so either branch near the seam is fine."""
+        g = self._grasp_yaw(1, axis_h)
+        prev = self._latch.get("yaw1")
+        if prev is not None:
+            g = min((g, g + np.pi, g - np.pi), key=lambda c: abs(c - float(prev)))
+        self._latch["yaw1"] = g
+        return g
+
+    def _rot(self, arm: int, yaw: float) -> np.ndarray:
+        return Rotation.from_euler("z", yaw).as_matrix() @ (self.r0 if arm == 0 else self.r1)
 
     def targets(self, phase: int):
         env, m, d = self.env, self.env.model, self.env.data
@@ -208,14 +277,15 @@ class HandoverExpert(PhaseExpert):
         up = np.array([0, 0, 0.10])
         start1 = self._once("start1", lambda: env.eef_pos(1))
         # Arm 0's grasp orientation is fixed once (from the hammer on the table).
-        r0 = self._latch.get("r0")
-        if r0 is None or phase <= 1:
-            r0 = self._latch["r0"] = self._grasp_rot(0, axis_h)
+        if "r0" not in self._latch or phase <= 1:
+            g, turn = self._plan_arm0(axis_h)
+            self._latch["r0"], self._latch["turn"] = self._rot(0, g), turn
+        r0 = self._latch["r0"]
         n = np.linalg.norm(axis_h)
         a_h = axis_h / n if n > 1e-6 else np.array([1.0, 0.0, 0.0])
         back1 = np.cos(0.52) * np.array([0, 0, 1.0]) - np.sin(0.52) * a_h  # arm 1's wrist direction
         tilt = align(np.array([0.0, 0.0, 1.0]), back1)
-        r1 = tilt @ self._grasp_rot(1, axis_h)
+        r1 = tilt @ self._rot(1, self._yaw1(axis_h))
         park1 = ArmTarget(start1, self.r1, -1)
         if phase == 0:  # above the grasp point; tight tolerance: little room beside the head
             return ArmTarget(grip0 + up, r0, -1), park1, 0.006, 90
@@ -230,13 +300,9 @@ class HandoverExpert(PhaseExpert):
             # Carry and turn the hammer so its free end points at arm 1 (+y): arm 1 then grasps
             # in front of its own base, wrist leaning back towards it. The turn is latched once.
             if "r0c" not in self._latch:
-                free = -a_h
-                dyaw = np.arctan2(self.free_dir[1], self.free_dir[0]) - np.arctan2(free[1], free[0])
-                # At most 90 deg: with the grasp yaw (<= 90 deg) the wrist stays in its range;
-                # the free end then points anywhere from -x to +x through +y.
-                dyaw = float(np.clip((dyaw + np.pi) % (2 * np.pi) - np.pi, -np.pi / 2, np.pi / 2))
-                self._latch["fd"] = Rotation.from_euler("z", dyaw).as_matrix() @ free
-                self._latch["r0c"] = Rotation.from_euler("z", dyaw).as_matrix() @ r0
+                turn = Rotation.from_euler("z", self._latch["turn"]).as_matrix()
+                self._latch["fd"] = turn @ -a_h
+                self._latch["r0c"] = turn @ r0
                 self._latch["dz0"] = env.eef_pos(0)[2] - grip0[2]
             r0 = self._latch["r0c"]
         if phase == 4:  # carry: the handle centre to `mid`; arm 1 waits above its grasp point
@@ -254,6 +320,8 @@ class HandoverExpert(PhaseExpert):
         r1g = self._once("r1g", lambda: r1)
         if phase == 7:  # arm 1 closes
             return ArmTarget(hold0, r0, 1), ArmTarget(g1, r1g, 1), 0.0, 15
+        if phase == 10:  # missed: arm 1 opens and backs off along its wrist direction
+            return ArmTarget(hold0, r0, 1), ArmTarget(g1 + 0.10 * back1, r1g, -1), 0.02, 40
         if phase == 8:  # arm 0 opens
             return ArmTarget(hold0, r0, -1), ArmTarget(g1, r1g, 1), 0.0, 10
         # arm 0 backs off up and towards its side; arm 1 lifts a little
