@@ -21,17 +21,31 @@ def test_two_arm_peg_in_hole_expert_succeeds():
 
 
 def test_two_arm_handover_expert_succeeds():
-    # The hammer's handle length is drawn per env build (10-25 cm), so allow one retry seed:
-    # the expert measured ~90% per episode; two misses in a row would mean it is broken.
     suite = get_suite("bimanual")
-    env = make_env(suite, suite.task("two-arm-handover"), "clean", 64)
+    task = suite.task("two-arm-handover")
+    env = make_env(suite, task, "clean", 64)
     try:
-        results = []
-        for seed in (1, 4):
-            results.append(run_episode(env, ExpertPolicy(env), seed=seed))
-            if results[-1].success:
-                break
-        assert results[-1].success, [(r.seed, r.length) for r in results]
-        assert results[-1].length < suite.task("two-arm-handover").max_steps
+        res = run_episode(env, ExpertPolicy(env), seed=1)
+        assert res.success and res.length < task.max_steps, (res.seed, res.length)
     finally:
         env.close()
+
+
+def test_robosuite_episodes_depend_on_their_seed_only():
+    # robosuite draws placements and object geometry from its own Generator: the same seed must
+    # give the same scene in a fresh env and after other episodes, and a new seed a new scene.
+    suite = get_suite("bimanual")
+    task = suite.task("two-arm-handover")
+    a, b = make_env(suite, task, "clean", 32), make_env(suite, task, "clean", 32)
+    try:
+        assert a.env.hammer.handle_length == b.env.hammer.handle_length
+        a.reset(7)
+        first = a.data.qpos.copy()
+        b.reset(3)
+        other = b.data.qpos.copy()
+        b.reset(7)
+        np.testing.assert_array_equal(b.data.qpos, first)
+        assert np.abs(other - first).max() > 1e-3
+    finally:
+        a.close()
+        b.close()
