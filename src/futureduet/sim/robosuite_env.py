@@ -25,6 +25,25 @@ from futureduet.sim.randomize import subtree_geoms
 _ARM = [f"link{i}" for i in range(8)] + ["right_hand"]
 
 
+# robosuite's `frontview` looks at the origin; TwoArmHandover's table sits in front of robot 0
+# (y = -0.45) and the handover happens at y ~ 0, so aim between them and widen the view a little.
+_MAIN_CAMERA = {"TwoArmHandover": {"pos": (1.2, -0.15, 1.65), "lookat": (-0.25, -0.15, 0.95), "fovy": 60.0}}
+
+
+def _aim_camera(model, cam: int, pos, lookat, fovy: float) -> None:
+    """Place a fixed world camera at `pos` looking at `lookat` (world z up in the image)."""
+    import mujoco
+
+    fwd = np.asarray(lookat, dtype=np.float64) - np.asarray(pos, dtype=np.float64)
+    fwd /= np.linalg.norm(fwd)
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.column_stack([right, up, -fwd]).reshape(-1))  # camera looks along -z
+    model.cam_pos[cam], model.cam_quat[cam], model.cam_fovy[cam] = pos, quat, fovy
+
+
 def _quiet_robosuite() -> None:
     # robosuite logs a warning per missing optional dependency on import; keep the CLI readable.
     for name in ("robosuite", "robosuite_logs"):
@@ -60,7 +79,11 @@ class RobosuiteEnv(BenchEnv):
         self.model, self.data = self.env.sim.model._model, self.env.sim.data._data
         m = self.model
         cam = m.camera(self.main_camera).id
-        m.cam_pos[cam] += 0.2 * (np.array([0.0, 0.0, 0.9]) - m.cam_pos[cam])
+        if self.task.env_name in _MAIN_CAMERA:
+            _aim_camera(m, cam, **_MAIN_CAMERA[self.task.env_name])
+        else:
+            m.cam_pos[cam] += 0.2 * (np.array([0.0, 0.0, 0.9]) - m.cam_pos[cam])
+        self._show_light_geoms()
         table_z = 0.8 if any(m.body(i).name == "table" for i in range(m.nbody)) else 0.0
         self.table = (-0.3, 0.3, -0.4, 0.4, table_z)
         self._has_gripper = [r.has_gripper["right"] if isinstance(r.has_gripper, dict) else r.has_gripper
@@ -70,6 +93,32 @@ class RobosuiteEnv(BenchEnv):
 
         self.expert = make_expert(self.task.env_name, self)
         self._obs: dict = {}
+
+    def _show_light_geoms(self) -> None:
+        """What the cameras draw. robosuite's own viewer hides collision geoms (group 0); drawn
+        by default they cover the arms in green and yellow. Its Panda visual meshes, though,
+        have 336k triangles, which cost ~95 ms of a 110 ms 64x64 frame on llvmpipe (CPU GL).
+        So the robots are drawn with their collision meshes (29k triangles), coloured like the
+        visual meshes of the same body, and everything else with its visual geoms: a frame
+        takes ~16 ms. Only rendering changes (geom groups and colours), never physics."""
+        m = self.model
+        hidden = 3  # mujoco draws geom groups 0-2 by default
+        robot = np.zeros(m.ngeom, dtype=bool)
+        robot[self._robot_geoms()] = True
+        visual = m.geom_group == 1
+        colour = {}
+        for g in np.nonzero(robot & visual)[0]:
+            rgba = m.mat_rgba[m.geom_matid[g]] if m.geom_matid[g] >= 0 else m.geom_rgba[g]
+            colour.setdefault(int(m.geom_bodyid[g]), []).append(rgba.copy())
+        for g in range(m.ngeom):
+            if m.geom_group[g] == 0 and robot[g]:
+                body = int(m.geom_bodyid[g])
+                # A body without visual geoms keeps its collision colour.
+                if body in colour:
+                    m.geom_rgba[g] = np.mean(colour[body], axis=0)
+                    m.geom_matid[g] = -1
+            elif (m.geom_group[g] == 1 and robot[g]) or m.geom_group[g] == 0:
+                m.geom_group[g] = hidden
 
     # ---- physics ------------------------------------------------------------------------------
     def _reset_sim(self, seed: int) -> None:
