@@ -61,3 +61,15 @@ def tiny_policy(tiny_checkpoint, text_encoder):
     from futureduet.policy import Policy
 
     return Policy.from_pretrained(tiny_checkpoint, text_encoder=text_encoder, device="cpu")
+
+
+# ---- one small mw-quick demo dataset with oracle targets (tests/sim, tests/diagnostics) ----------
+@pytest.fixture(scope="session")
+def quick_demos(tmp_path_factory):
+    """One expert episode of every mw-quick task at 64x64, written by `sim demos`."""
+    from futureduet.sim.demos import DemoConfig, run_demos
+
+    out = tmp_path_factory.mktemp("mwq")
+    report = run_demos(DemoConfig(suite="mw-quick", setting="clean", episodes=1, out=str(out),
+                                  progress=False))
+    return out, report

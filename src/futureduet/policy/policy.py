@@ -204,9 +204,7 @@ class Policy:
         if obs.get("control/observe_only") is True:  # same meaning as over the websocket
             self.observe(obs)
             return {"observed": True}
-        obs = validate_observation(obs, self._s.input_spec)
-        self._record(obs)
-        model_obs = self._model_inputs(obs)
+        model_obs = self.prepare(obs)
         cfg = self._s.cfg
         noise = torch.randn((1, cfg.horizon, cfg.action_dim), generator=self._generator).to(self._s.device)
         with self._s.model_lock, torch.inference_mode():
@@ -215,6 +213,17 @@ class Policy:
         if self._s.normalizer is not None and "action" in self._s.normalizer:
             actions = self._s.normalizer.unnormalize("action", actions)
         return {"actions": np.asarray(actions, dtype=np.float32)}
+
+    def prepare(self, obs: dict) -> dict[str, torch.Tensor]:
+        """Validate and record one observation; return the model's input tensors for it (what
+        `infer` samples from). For diagnostics that run the model themselves."""
+        obs = validate_observation(obs, self._s.input_spec)
+        self._record(obs)
+        return self._model_inputs(obs)
+
+    @property
+    def model(self) -> torch.nn.Module:
+        return self._s.model
 
     # ------------------------------------------------------------------ internals
     def _observe_spec(self, obs: dict) -> dict:

@@ -10,7 +10,9 @@ are base-frame deltas.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -61,7 +63,7 @@ class PhaseExpert:
     final_phase: int | None = None  # the phase the episode ends in (default: the last)
     # Phases that also end when the arms' summed distance to their targets has not improved by
     # 2 mm for this many steps (an unreachable target would otherwise burn the whole budget).
-    stall_steps: dict[int, int] = {}
+    stall_steps: Mapping[int, int] = MappingProxyType({})
 
     def __init__(self, env) -> None:
         self.env = env
@@ -181,7 +183,7 @@ class HandoverExpert(PhaseExpert):
 
     n_phases = 11  # 0-9 in order; 10 = arm 1 backs off after a missed grasp, then retries from 5
     final_phase = 9
-    stall_steps = {4: 30}  # the carry: some hammer poses put arm 0's hold point out of reach
+    stall_steps = MappingProxyType({4: 30})  # the carry: some hammer poses put arm 0's hold point out of reach
     max_regrasps = 2
     # Yaw (rad) from the start pose that arm 0's wrist reaches at the grasp and the handover
     # (measured: -60 deg already misses by 2 cm, -90 deg by 22 cm; up to +180 deg is fine).

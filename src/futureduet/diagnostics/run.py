@@ -1,0 +1,122 @@
+"""Run both diagnostics for one or more checkpoints on the same matched queries."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from futureduet.diagnostics.intervention import kv_sensitivity
+from futureduet.diagnostics.metric_names import METRIC_NAMES
+from futureduet.diagnostics.queries import Query, QuerySource, select_queries
+from futureduet.diagnostics.readout import main_view_attention, readout_metrics
+from futureduet.diagnostics.regions import TokenGrid, query_regions
+
+METRICS = tuple(METRIC_NAMES)
+
+
+@dataclass
+class DiagnoseConfig:
+    checkpoints: tuple[str, ...]
+    data: str
+    out: str
+    labels: tuple[str, ...] = ()
+    queries: int = 48  # the paper's count
+    seed: int = 0
+    attention_layers: tuple[int, ...] = (-2, -1)  # the paper: the final two joint blocks
+    kv_layers: tuple[int, ...] | None = None  # None: every joint block reads the replaced K/V
+    draws: int = 4  # size-matched background sets per region and query (intervention)
+    min_cover: float = 0.2  # a token belongs to a region if this fraction of it is covered
+    num_steps: int | None = None  # Euler steps (default: the checkpoint's)
+    intervention: bool = True
+    progress: bool = True
+    heatmaps: int = 6  # queries drawn in heatmaps.png
+    extra: dict = field(default_factory=dict)
+
+
+def summarize(values: list[float]) -> dict[str, float]:
+    v = np.array([x for x in values if x is not None and math.isfinite(x)], dtype=np.float64)
+    if v.size == 0:
+        return {"mean": float("nan"), "std": float("nan"), "sem": float("nan"), "n": 0}
+    std = float(v.std(ddof=1)) if v.size > 1 else 0.0
+    return {"mean": float(v.mean()), "std": std, "sem": std / math.sqrt(v.size), "n": int(v.size)}
+
+
+def diagnose_policy(policy, source: QuerySource, queries: list[Query], cfg: DiagnoseConfig,
+                    label: str) -> tuple[list[dict], list[np.ndarray]]:
+    """Per-query metrics and main-view attention maps of one policy."""
+    model = policy.model
+    mcfg = policy.config
+    grid = TokenGrid.from_config(mcfg)
+    rows, maps = [], []
+    bar = tqdm(queries, desc=f"diagnose {label}", disable=not cfg.progress, unit="query")
+    for q in bar:
+        _, obj_mask, robot_map = source.oracle(q)
+        regions = query_regions(grid, obj_mask, robot_map, cfg.min_cover)
+        inputs = source.model_inputs(policy, q)
+        g = torch.Generator().manual_seed(q.seed)
+        noise = torch.randn((1, mcfg.horizon, mcfg.action_dim), generator=g).to(inputs["state"].device)
+        with torch.inference_mode(), model.capture_attention(cfg.attention_layers) as probe:
+            a0 = model.sample_actions(inputs, num_steps=cfg.num_steps, noise=noise)
+        attn = main_view_attention(probe.stacked(), grid)
+        row = {"episode": q.episode, "frame": q.frame, "task": q.task,
+               "object_tokens": int(regions.object.numel()), "robot_tokens": int(regions.robot.numel()),
+               "background_tokens": int(regions.background.numel()),
+               **readout_metrics(attn, regions, grid)}
+        if cfg.intervention:
+            with torch.inference_mode():
+                row.update(kv_sensitivity(model, inputs, noise, regions, draws=cfg.draws,
+                                          rng=np.random.default_rng(q.seed), layers=cfg.kv_layers,
+                                          num_steps=cfg.num_steps, baseline=a0))
+        rows.append(row)
+        maps.append(attn.reshape(grid.main_rows, grid.main_cols))
+    return rows, maps
+
+
+def aggregate(rows: list[dict]) -> dict:
+    out = {"all": {m: summarize([r.get(m, float("nan")) for r in rows]) for m in METRICS}}
+    for task in sorted({r["task"] for r in rows}):
+        sub = [r for r in rows if r["task"] == task]
+        out[task] = {m: summarize([r.get(m, float("nan")) for r in sub]) for m in METRICS}
+    return out
+
+
+def run_diagnostics(cfg: DiagnoseConfig) -> dict:
+    from futureduet.policy import Policy
+
+    if not cfg.checkpoints:
+        raise ValueError("give at least one checkpoint")
+    labels = list(cfg.labels) or [Path(c).name if Path(c).name not in ("deployed", "") else Path(c).parent.name
+                                  for c in cfg.checkpoints]
+    if len(labels) != len(cfg.checkpoints):
+        raise ValueError(f"{len(cfg.checkpoints)} checkpoints but {len(labels)} labels")
+    if len(set(labels)) != len(labels):
+        labels = [f"{i}:{lab}" for i, lab in enumerate(labels)]
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    queries = select_queries(cfg.data, cfg.queries, seed=cfg.seed)
+    source = QuerySource(cfg.data)
+    results: dict = {"data": str(Path(cfg.data).resolve()), "queries": [asdict(q) for q in queries],
+                     "config": {k: v for k, v in asdict(cfg).items() if k not in ("checkpoints", "labels")},
+                     "checkpoints": {}}
+    all_maps = {}
+    for ckpt, label in zip(cfg.checkpoints, labels):
+        policy = Policy.from_pretrained(ckpt, any_image_size=True, device="cpu" if not torch.cuda.is_available() else None)
+        mcfg = policy.config
+        rows, maps = diagnose_policy(policy, source, queries, cfg, label)
+        results["checkpoints"][label] = {
+            "checkpoint": str(Path(ckpt).resolve()), "config_name": mcfg.name,
+            "wrist_pathway": mcfg.wrist.pathway, "main_targets": list(mcfg.main_targets),
+            "summary": aggregate(rows), "per_query": rows,
+        }
+        all_maps[label] = maps
+    (out / "diagnostics.json").write_text(json.dumps(results, indent=2, allow_nan=True))
+    from futureduet.diagnostics.report import write_report
+
+    write_report(results, all_maps, source, queries, out, heatmaps=cfg.heatmaps)
+    return results
