@@ -14,6 +14,7 @@ GROUPS = {
     "train": ("futureduet.training.cli", "train a FutureDuet model"),
     "serve": ("futureduet.serving.cli", "openpi-compatible policy server"),
     "bench": ("futureduet.bench.cli", "benchmarks that write JSON"),
+    "study": ("futureduet.studies.cli", "controlled studies: wrist pathway, factorial"),
     "diagnose": ("futureduet.diagnostics.cli", "attention readout and K/V intervention diagnostics"),
     "demo": ("futureduet.demo", "the embedded main job end to end"),
     "configs": ("futureduet.configs.cli", "list or show presets"),

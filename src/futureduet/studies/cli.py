@@ -1,0 +1,71 @@
+"""`futureduet study list|run ...`: the paper's controlled studies at embedded scale."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="futureduet study", description="controlled studies (docs/studies.md)")
+    sub = p.add_subparsers(dest="command")
+    sub.add_parser("list", help="the studies and their arms")
+    r = sub.add_parser("run", help="run a study (resumes)")
+    r.add_argument("study", help="wrist | factorial")
+    r.add_argument("--out", required=True)
+    r.add_argument("--suite", default="mw-quick")
+    r.add_argument("--setting", default="randomized")
+    r.add_argument("--tasks", default="", help="comma-separated subset of the suite's tasks")
+    r.add_argument("--episodes", type=int, default=10, help="expert demos per task")
+    r.add_argument("--data", default=None, help="reuse a `sim demos` dataset")
+    r.add_argument("--teacher", default=None, help="reuse a pretrained teacher")
+    r.add_argument("--teacher-steps", type=int, default=100)
+    r.add_argument("--train-steps", type=int, default=600)
+    r.add_argument("--batch-size", type=int, default=8)
+    r.add_argument("--seeds", default="0", help="training seeds, e.g. 0,1,2 (the paper: three)")
+    r.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes per task and seed")
+    r.add_argument("--arms", default="", help="comma-separated subset of the study's arms")
+    r.add_argument("--workers", type=int, default=1, help="sim worker processes")
+    r.add_argument("--threads", type=int, default=1, help="torch threads for training")
+    r.add_argument("--dry-run", action="store_true", help="print the plan and stop")
+    r.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    p = _parser()
+    a = p.parse_args(argv)
+    from futureduet.studies.specs import STUDIES
+
+    if a.command == "list":
+        for s in STUDIES.values():
+            print(f"{s.name}: {s.description}")
+            for arm in s.arms:
+                print(f"  {arm.name:<26} {arm.description}")
+        return 0
+    if a.command != "run":
+        p.print_help(sys.stderr)
+        return 2
+    from futureduet.sim.suites import UnknownNameError
+    from futureduet.studies.report import markdown
+    from futureduet.studies.runner import StudyConfig, run_study
+
+    split = lambda s: tuple(x for x in s.split(",") if x)  # noqa: E731
+    try:
+        cfg = StudyConfig(study=a.study, out=a.out, suite=a.suite, setting=a.setting, tasks=split(a.tasks),
+                          episodes=a.episodes, data=a.data, teacher=a.teacher, teacher_steps=a.teacher_steps,
+                          train_steps=a.train_steps, batch_size=a.batch_size,
+                          seeds=tuple(int(s) for s in split(a.seeds)), eval_episodes=a.eval_episodes,
+                          arms=split(a.arms), workers=a.workers, threads=a.threads, progress=not a.no_progress,
+                          dry_run=a.dry_run)
+        result = run_study(cfg)
+    except (UnknownNameError, ValueError, FileNotFoundError, RuntimeError) as e:
+        print(f"futureduet study: error: {e}", file=sys.stderr)
+        return 2
+    if a.dry_run:
+        print(json.dumps(result["plan"], indent=2))
+        return 0
+    print(markdown(result))
+    print(f"results in {a.out}/study.json, study.md, study.png")
+    return 0

@@ -1,0 +1,77 @@
+"""Study tables and figure: per arm, success per task and overall (mean ± sd over seeds)."""
+
+from __future__ import annotations
+
+import statistics
+from pathlib import Path
+
+
+def _ms(values: list[float]) -> dict:
+    if not values:
+        return {"mean": None, "std": None, "n": 0}
+    return {"mean": statistics.fmean(values), "std": statistics.stdev(values) if len(values) > 1 else 0.0,
+            "n": len(values)}
+
+
+def summarize_runs(runs: list[dict], arms: list[str], tasks: list[str]) -> dict:
+    out = {}
+    for arm in arms:
+        rs = [r for r in runs if r["arm"] == arm]
+        if not rs:
+            continue
+        out[arm] = {
+            "overall": _ms([r["mean_success"] for r in rs]),
+            "tasks": {t: _ms([r["tasks"][t] for r in rs if t in r["tasks"]]) for t in tasks},
+            "infer_ms": statistics.median(r["infer_ms"] for r in rs),
+            "deployed_params": rs[0]["deployed_params"],
+        }
+    return out
+
+
+def _fmt(s: dict) -> str:
+    if not s["n"]:
+        return "-"
+    return f"{100 * s['mean']:.1f}" + (f" ± {100 * s['std']:.1f}" if s["n"] > 1 else "")
+
+
+def markdown(result: dict) -> str:
+    plan, summ = result["plan"], result["summary"]
+    tasks = plan["tasks"]
+    lines = [f"# Study `{plan['study']}` on `{plan['suite']}` ({plan['setting']})", "", plan["description"], "",
+             f"Preset `{plan['preset']}`, {plan['train_steps']} training steps, training seeds {plan['seeds']}, "
+             f"{plan['eval_episodes_per_task']} evaluation episodes per task on seeds {plan['eval_seeds'][0]}-"
+             f"{plan['eval_seeds'][1]} (the same for every arm). Success rate in % (mean ± sd over seeds).", "",
+             "| arm | " + " | ".join(tasks) + " | overall | deployed params | infer ms |",
+             "|---|" + "---:|" * (len(tasks) + 3)]
+    desc = {a["name"]: a["description"] for a in plan["arms"]}
+    for arm, s in summ.items():
+        lines.append(f"| `{arm}` | " + " | ".join(_fmt(s["tasks"][t]) for t in tasks)
+                     + f" | **{_fmt(s['overall'])}** | {s['deployed_params'] / 1e6:.2f} M | {s['infer_ms']:.0f} |")
+    lines += ["", "Arms:", ""] + [f"- `{k}`: {v}" for k, v in desc.items()]
+    lines += ["", "infer ms: median CPU latency of one `Policy.infer` (batch 1, one thread) on this machine; "
+              "use `futureduet bench latency` for the benchmark.", ""]
+    return "\n".join(lines)
+
+
+def write_report(result: dict, root: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    (root / "study.md").write_text(markdown(result))
+    summ = result["summary"]
+    if not summ:
+        return
+    arms = list(summ)
+    fig, ax = plt.subplots(figsize=(1.2 * len(arms) + 2, 3.5))
+    means = [100 * (summ[a]["overall"]["mean"] or 0) for a in arms]
+    errs = [100 * (summ[a]["overall"]["std"] or 0) for a in arms]
+    ax.bar(range(len(arms)), means, yerr=errs, capsize=3, color=[f"C{i}" for i in range(len(arms))])
+    ax.set_xticks(range(len(arms)), arms, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(0, 100)
+    ax.set_title(f"{result['plan']['study']} study on {result['plan']['suite']}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(root / "study.png", dpi=120)
+    plt.close(fig)
