@@ -14,7 +14,7 @@ from futureduet.studies.specs import STUDIES
 def test_arms_differ_only_in_the_study_switches(study):
     spec = STUDIES[study]
     cfgs = [a.config("tiny") for a in spec.arms]
-    strip = lambda c: dataclasses.replace(  # noqa: E731
+    strip = lambda c: dataclasses.replace(
         c, name="", main_targets=(), wrist=dataclasses.replace(c.wrist, pathway="", target="", encoder=""))
     assert all(strip(c) == strip(cfgs[0]) for c in cfgs)
     switches = {(c.wrist.pathway, c.wrist.target, c.wrist.encoder, c.main_targets) for c in cfgs}

@@ -51,7 +51,7 @@ def main(argv: list[str]) -> int:
     from futureduet.studies.report import markdown
     from futureduet.studies.runner import StudyConfig, run_study
 
-    split = lambda s: tuple(x for x in s.split(",") if x)  # noqa: E731
+    split = lambda s: tuple(x for x in s.split(",") if x)
     try:
         cfg = StudyConfig(study=a.study, out=a.out, suite=a.suite, setting=a.setting, tasks=split(a.tasks),
                           episodes=a.episodes, data=a.data, teacher=a.teacher, teacher_steps=a.teacher_steps,

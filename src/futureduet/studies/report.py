@@ -37,10 +37,11 @@ def _fmt(s: dict) -> str:
 def markdown(result: dict) -> str:
     plan, summ = result["plan"], result["summary"]
     tasks = plan["tasks"]
-    lines = [f"# Study `{plan['study']}` on `{plan['suite']}` ({plan['setting']})", "", plan["description"], "",
-             f"Preset `{plan['preset']}`, {plan['train_steps']} training steps, training seeds {plan['seeds']}, "
+    setup = (f"Preset `{plan['preset']}`, {plan['train_steps']} training steps, training seeds {plan['seeds']}, "
              f"{plan['eval_episodes_per_task']} evaluation episodes per task on seeds {plan['eval_seeds'][0]}-"
-             f"{plan['eval_seeds'][1]} (the same for every arm). Success rate in % (mean ± sd over seeds).", "",
+             f"{plan['eval_seeds'][1]} (the same for every arm). Success rate in % (mean ± sd over seeds).")
+    lines = [f"# Study `{plan['study']}` on `{plan['suite']}` ({plan['setting']})", "", plan["description"], "",
+             setup, "",
              "| arm | " + " | ".join(tasks) + " | overall | deployed params | infer ms |",
              "|---|" + "---:|" * (len(tasks) + 3)]
     desc = {a["name"]: a["description"] for a in plan["arms"]}
@@ -48,8 +49,9 @@ def markdown(result: dict) -> str:
         lines.append(f"| `{arm}` | " + " | ".join(_fmt(s["tasks"][t]) for t in tasks)
                      + f" | **{_fmt(s['overall'])}** | {s['deployed_params'] / 1e6:.2f} M | {s['infer_ms']:.0f} |")
     lines += ["", "Arms:", ""] + [f"- `{k}`: {v}" for k, v in desc.items()]
-    lines += ["", "infer ms: median CPU latency of one `Policy.infer` (batch 1, one thread) on this machine; "
-              "use `futureduet bench latency` for the benchmark.", ""]
+    note = ("infer ms: median CPU latency of one `Policy.infer` (batch 1, one thread) on this machine; "
+            "use `futureduet bench latency` for the benchmark.")
+    lines += ["", note, ""]
     return "\n".join(lines)
 
 

@@ -25,8 +25,8 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from futureduet.sim.suites import EVAL_SEED_BASE, get_suite, resolve_run  # noqa: E402
-from futureduet.studies.specs import Arm, get_study, preset_for_suite  # noqa: E402
+from futureduet.sim.suites import EVAL_SEED_BASE, get_suite, resolve_run
+from futureduet.studies.specs import Arm, get_study, preset_for_suite
 
 
 @dataclass
