@@ -19,10 +19,25 @@ import os
 # EGL renders headless without a display server; must be set before mujoco is imported.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import atexit
+import weakref
 from collections.abc import Callable, Sequence
 
 import mujoco
 import numpy as np
+
+_LIVE_RIGS: weakref.WeakSet = weakref.WeakSet()
+_EXIT_HOOK = False
+
+
+def _close_live_rigs() -> None:
+    # Renderers left open are otherwise freed by the garbage collector after mujoco's EGL
+    # backend has terminated the display (its own atexit hook), printing an EGLError traceback
+    # per renderer at interpreter exit. Registered after the first GL context exists, so after
+    # that hook, this runs before it (atexit is last-in, first-out).
+    for rig in list(_LIVE_RIGS):
+        rig.close()
+
 
 # Callback that appends extra visual-only geoms (distractors) to a freshly updated scene.
 SceneHook = Callable[[mujoco.MjvScene], None]
@@ -101,6 +116,11 @@ class CameraRig:
         flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
         self._seg_on = False
+        _LIVE_RIGS.add(self)
+        global _EXIT_HOOK
+        if not _EXIT_HOOK:
+            atexit.register(_close_live_rigs)
+            _EXIT_HOOK = True
 
     def _update(self, data: mujoco.MjData, camera: str) -> None:
         self._renderer.update_scene(data, camera=camera)
