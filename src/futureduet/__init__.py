@@ -17,4 +17,4 @@ def __getattr__(name):  # lazy: importing the package must not pull torch-heavy 
     raise AttributeError(f"module 'futureduet' has no attribute {name!r}")
 
 
-__all__ = ["ConfigError", "FutureDuet", "FutureDuetConfig", "Policy", "get_config", "list_configs", "__version__"]
+__all__ = ["ConfigError", "FutureDuet", "FutureDuetConfig", "Policy", "__version__", "get_config", "list_configs"]

@@ -66,10 +66,10 @@ def test_fastwam_is_the_unified_baseline():
 @pytest.mark.parametrize(
     "changes, match",
     [
-        (dict(pathway="unified", wrist_target="latent"), "needs wrist.pathway='separate'"),
-        (dict(pathway="none", wrist_target="rgb"), "no wrist views"),
-        (dict(main_targets=("rgb", "depth")), "unknown entries"),
-        (dict(pathway="unified", wrist_target="rgb", wrist_encoder="teacher"), "deployed heavy encoder"),
+        ({"pathway": "unified", "wrist_target": "latent"}, "needs wrist.pathway='separate'"),
+        ({"pathway": "none", "wrist_target": "rgb"}, "no wrist views"),
+        ({"main_targets": ("rgb", "depth")}, "unknown entries"),
+        ({"pathway": "unified", "wrist_target": "rgb", "wrist_encoder": "teacher"}, "deployed heavy encoder"),
     ],
 )
 def test_invalid_switch_combinations(changes, match):

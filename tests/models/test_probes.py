@@ -24,7 +24,7 @@ def test_attention_capture_of_the_last_two_blocks():
 
 
 def test_kv_intervention():
-    cfg, model, obs, noise = _setup()
+    _, model, obs, noise = _setup()
     plain = model.sample_actions(obs, num_steps=2, noise=noise)
     with model.intervene_kv(torch.tensor([], dtype=torch.long)):
         assert torch.equal(model.sample_actions(obs, num_steps=2, noise=noise), plain)

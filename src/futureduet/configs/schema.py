@@ -55,21 +55,21 @@ class VideoDiTConfig:
         return self.num_attention_heads * self.attention_head_dim
 
     def wan_kwargs(self) -> dict:
-        return dict(
-            patch_size=tuple(self.patch_size),
-            num_attention_heads=self.num_attention_heads,
-            attention_head_dim=self.attention_head_dim,
-            in_channels=self.in_channels,
-            out_channels=self.out_channels,
-            text_dim=self.text_dim,
-            freq_dim=self.freq_dim,
-            ffn_dim=self.ffn_dim,
-            num_layers=self.num_layers,
-            cross_attn_norm=self.cross_attn_norm,
-            qk_norm="rms_norm_across_heads",
-            eps=self.eps,
-            rope_max_seq_len=self.rope_max_seq_len,
-        )
+        return {
+            "patch_size": tuple(self.patch_size),
+            "num_attention_heads": self.num_attention_heads,
+            "attention_head_dim": self.attention_head_dim,
+            "in_channels": self.in_channels,
+            "out_channels": self.out_channels,
+            "text_dim": self.text_dim,
+            "freq_dim": self.freq_dim,
+            "ffn_dim": self.ffn_dim,
+            "num_layers": self.num_layers,
+            "cross_attn_norm": self.cross_attn_norm,
+            "qk_norm": "rms_norm_across_heads",
+            "eps": self.eps,
+            "rope_max_seq_len": self.rope_max_seq_len,
+        }
 
 
 @dataclass(frozen=True)

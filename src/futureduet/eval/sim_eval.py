@@ -90,9 +90,9 @@ def load_policy(policy: str, env=None):
     if kind == "websocket":
         client = _connect(policy)
         return client, dict(client.metadata)
-    from futureduet.policy import Policy  # lazy: the task side never needs the model stack
-
     import torch
+
+    from futureduet.policy import Policy  # lazy: the task side never needs the model stack
 
     torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
     pol = Policy.from_pretrained(policy)

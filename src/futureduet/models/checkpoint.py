@@ -114,7 +114,7 @@ class CheckpointMixin:
             raise CheckpointError(f"checkpoint file missing: {weights}")
         try:
             state = load_file(str(weights), device=str(map_location))
-        except Exception as e:  # safetensors raises its own error types for truncated/corrupt files
+        except Exception as e:  # noqa: BLE001 -- safetensors raises its own error types for truncated/corrupt files
             raise CheckpointError(f"{weights} could not be read ({type(e).__name__}: {e})") from None
         _load_strict(model, state, weights)
         model.cfg = cfg

@@ -11,7 +11,7 @@ from futureduet.models.validation import batch_shapes, observation_shapes
 
 def _rect_masks(g: torch.Generator, shape: tuple[int, ...]) -> torch.Tensor:
     """Random axis-aligned boxes: (..., H, W) in {0, 1}."""
-    *lead, h, w = shape
+    *_, h, w = shape
     out = torch.zeros(shape)
     flat = out.view(-1, h, w)
     for i in range(flat.shape[0]):
@@ -29,7 +29,7 @@ def fake_batch(c: FutureDuetConfig, batch_size: int, seed: int = 0) -> dict[str,
     shapes["text_mask"] = (batch_size, c.text_len)
     out: dict[str, torch.Tensor] = {}
     for key, shape in shapes.items():
-        if key.endswith("_mask") or key.endswith("_valid"):
+        if key.endswith(("_mask", "_valid")):
             out[key] = torch.ones(shape, dtype=torch.bool)
         elif key in ("wrist_images", "wrist_rgb"):
             out[key] = torch.rand(shape, generator=g) * 2 - 1
