@@ -38,7 +38,7 @@ def test_tiny_study_runs_end_to_end_and_resumes(quick_demos, tmp_path, capsys):
     out = tmp_path / "study"
     args = ["study", "run", "wrist", "--out", str(out), "--data", str(data), "--tasks", "drawer-close",
             "--arms", "main-only,separate", "--train-steps", "2", "--batch-size", "2", "--eval-episodes", "1",
-            "--no-progress"]
+            "--readout-queries", "2", "--no-progress"]
     assert cli(args) == 0, capsys.readouterr().err
     res = json.loads((out / "study.json").read_text())
     assert [r["arm"] for r in res["runs"]] == ["main-only", "separate"]
@@ -50,6 +50,8 @@ def test_tiny_study_runs_end_to_end_and_resumes(quick_demos, tmp_path, capsys):
     s = res["summary"]
     assert s["separate"]["deployed_params"] > s["main-only"]["deployed_params"]
     assert "| `separate` |" in (out / "study.md").read_text() and (out / "study.png").stat().st_size > 1000
+    readout = json.loads((out / "readout" / "diagnostics.json").read_text())
+    assert list(readout["checkpoints"]) == ["main-only", "separate"] and len(readout["queries"]) == 2
     model = out / "arms" / "separate" / "seed_0" / "run" / "deployed" / "model.safetensors"
     stamp = model.stat().st_mtime_ns
     assert cli(args) == 0  # re-running resumes: nothing is retrained

@@ -28,6 +28,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--arms", default="", help="comma-separated subset of the study's arms")
     r.add_argument("--workers", type=int, default=1, help="sim worker processes")
     r.add_argument("--threads", type=int, default=1, help="torch threads for training")
+    r.add_argument("--readout-queries", type=int, default=0,
+                   help="then run `diagnose readout` on the arms' first-seed checkpoints (the paper: 48)")
     r.add_argument("--dry-run", action="store_true", help="print the plan and stop")
     r.add_argument("--no-progress", action="store_true")
     return p
@@ -57,7 +59,8 @@ def main(argv: list[str]) -> int:
                           episodes=a.episodes, data=a.data, teacher=a.teacher, teacher_steps=a.teacher_steps,
                           train_steps=a.train_steps, batch_size=a.batch_size,
                           seeds=tuple(int(s) for s in split(a.seeds)), eval_episodes=a.eval_episodes,
-                          arms=split(a.arms), workers=a.workers, threads=a.threads, progress=not a.no_progress,
+                          arms=split(a.arms), workers=a.workers, threads=a.threads,
+                          readout_queries=a.readout_queries, progress=not a.no_progress,
                           dry_run=a.dry_run)
         result = run_study(cfg)
     except (UnknownNameError, ValueError, FileNotFoundError, RuntimeError) as e:
@@ -68,4 +71,6 @@ def main(argv: list[str]) -> int:
         return 0
     print(markdown(result))
     print(f"results in {a.out}/study.json, study.md, study.png")
+    if result.get("readout"):
+        print(f"readout diagnostics in {result['readout']}/diagnostics.md")
     return 0

@@ -7,6 +7,7 @@ Layout of OUT (every stage resumes; re-running the same command continues where 
     OUT/caches/<fingerprint>/     target caches, shared by arms whose cached targets agree
     OUT/arms/<arm>/seed_<s>/      config.json, run/ (training, deployed/), eval/ (results.json)
     OUT/study.json, study.md, study.png
+    OUT/readout/                  with --readout-queries N: `diagnose readout` over the arms
 
 Every arm is evaluated on the same evaluation seeds; training seeds vary the initialisation and
 the data order. The stages are the project's own commands, run in this process.
@@ -47,6 +48,7 @@ class StudyConfig:
     arms: tuple[str, ...] = ()  # subset of the study's arms (default: all)
     workers: int = 1
     threads: int = 1
+    readout_queries: int = 0  # > 0: run `diagnose readout` on every arm's first-seed checkpoint
     progress: bool = True
     dry_run: bool = False
 
@@ -174,7 +176,22 @@ class Study:
                 print(f"\n=== study {self.spec.name}: arm {arm.name}, seed {seed} ===", flush=True)
                 runs.append(self.run_arm(arm, seed))
                 self.write(plan, runs)
-        return self.write(plan, runs)
+        result = self.write(plan, runs)
+        if self.cfg.readout_queries > 0:
+            result["readout"] = self.readout()
+        return result
+
+    def readout(self) -> str:
+        """The paper's readout diagnostics over the arms (first training seed), matched queries."""
+        from futureduet.diagnostics.run import DiagnoseConfig, run_diagnostics
+
+        out = self.root / "readout"
+        seed = self.cfg.seeds[0]
+        run_diagnostics(DiagnoseConfig(
+            checkpoints=tuple(str(self.run_dir(a, seed) / "run" / "deployed") for a in self.arms),
+            labels=tuple(a.name for a in self.arms), data=str(self.data), out=str(out),
+            queries=self.cfg.readout_queries, progress=self.cfg.progress and sys.stderr.isatty()))
+        return str(out)
 
     def write(self, plan: dict, runs: list[dict]) -> dict:
         from futureduet.studies.report import summarize_runs, write_report
