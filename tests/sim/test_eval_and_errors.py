@@ -59,3 +59,15 @@ def test_eval_seeds_must_not_overlap_demo_seeds(tmp_path):
 
     with pytest.raises(ValueError, match="overlaps the demo seeds"):
         run_eval(EvalConfig(policy="expert", suite="mw-quick", seed=0, out=str(tmp_path)))
+
+
+def test_one_process_evaluates_each_policy_it_is_given(tmp_path):
+    # --workers 1 runs episodes in this process; a second policy must not reuse the first's model.
+    from futureduet.eval.sim_eval import worker_policy
+    from futureduet.policy.testing import make_tiny_checkpoint
+
+    a, b = (make_tiny_checkpoint(tmp_path / n, "tiny", seed=s) for n, s in (("a", 0), ("b", 1)))
+    pa, ma = worker_policy(str(a))
+    assert worker_policy(str(a))[0] is pa  # reused across episodes of the same policy
+    pb, mb = worker_policy(str(b))
+    assert pb is not pa and mb["checkpoint"] != ma["checkpoint"]

@@ -126,6 +126,17 @@ def check_policy_matches(meta: dict, suite: SuiteSpec, image_size: int) -> None:
 
 
 # ---- one episode (worker side) ---------------------------------------------------------------------
+def worker_policy(policy: str):
+    """One connection / model per worker process, reused across that policy's episodes. Keyed by
+    the policy id: with --workers 1 the episodes run in the calling process, which may evaluate
+    several policies one after another (`futureduet study run`), so a new id replaces the old."""
+    cached = _CACHE.get("policy")
+    if cached is None or cached[0] != policy:
+        _CACHE.pop("policy", None)  # release the previous model / connection before loading
+        _CACHE["policy"] = (policy, *load_policy(policy))
+    return _CACHE["policy"][1], _CACHE["policy"][2]
+
+
 def eval_job(cfg_dict: dict, task: str, seed: int, video: bool) -> dict:
     from futureduet.sim.rollout import make_env, run_episode
 
@@ -138,10 +149,8 @@ def eval_job(cfg_dict: dict, task: str, seed: int, video: bool) -> dict:
         env = _CACHE[key]
         if policy_kind(cfg.policy) == "expert":
             policy, meta = load_policy("expert", env)
-        else:  # one connection / model per worker process, reused across episodes
-            if "policy" not in _CACHE:
-                _CACHE["policy"] = load_policy(cfg.policy)
-            policy, meta = _CACHE["policy"]
+        else:
+            policy, meta = worker_policy(cfg.policy)
         replan = cfg.replan_steps or int(meta.get("replan_steps", 1) or 1)
         res = run_episode(env, policy, seed, replan_steps=replan, video=video)
     except Exception as e:  # noqa: BLE001 - one broken episode must not stop the run
