@@ -1,8 +1,11 @@
 """Eval harness with the expert; bad input gives errors listing the valid names."""
 
 import json
+import shutil
+import time
 
 import pytest
+import torch
 
 from futureduet.sim.suites import UnknownNameError, get_suite
 
@@ -71,3 +74,10 @@ def test_one_process_evaluates_each_policy_it_is_given(tmp_path):
     assert worker_policy(str(a))[0] is pa  # reused across episodes of the same policy
     pb, mb = worker_policy(str(b))
     assert pb is not pa and mb["checkpoint"] != ma["checkpoint"]
+    # Training's periodic eval re-exports to the same directory: new weights, new model.
+    time.sleep(0.01)
+    shutil.copy(a / "model.safetensors", b / "model.safetensors")
+    pb2, _ = worker_policy(str(b))
+    assert pb2 is not pb
+    wa = next(iter(pa.model.state_dict().values()))
+    assert torch.equal(next(iter(pb2.model.state_dict().values())), wa)

@@ -126,14 +126,26 @@ def check_policy_matches(meta: dict, suite: SuiteSpec, image_size: int) -> None:
 
 
 # ---- one episode (worker side) ---------------------------------------------------------------------
+def _policy_identity(policy: str) -> tuple:
+    """A checkpoint directory is identified by its weights file too: training's periodic eval
+    re-exports to the same RUN/deployed path at every evaluation."""
+    weights = Path(policy) / "model.safetensors"
+    if policy_kind(policy) == "checkpoint" and weights.is_file():
+        st = weights.stat()
+        return policy, st.st_mtime_ns, st.st_size
+    return (policy,)
+
+
 def worker_policy(policy: str):
-    """One connection / model per worker process, reused across that policy's episodes. Keyed by
-    the policy id: with --workers 1 the episodes run in the calling process, which may evaluate
-    several policies one after another (`futureduet study run`), so a new id replaces the old."""
+    """One connection / model per worker process, reused across that policy's episodes. With
+    --workers 1 the episodes run in the calling process, which may evaluate several policies one
+    after another (`futureduet study run`, training's periodic eval), so a policy with another
+    identity replaces the cached one."""
+    ident = _policy_identity(policy)
     cached = _CACHE.get("policy")
-    if cached is None or cached[0] != policy:
+    if cached is None or cached[0] != ident:
         _CACHE.pop("policy", None)  # release the previous model / connection before loading
-        _CACHE["policy"] = (policy, *load_policy(policy))
+        _CACHE["policy"] = (ident, *load_policy(policy))
     return _CACHE["policy"][1], _CACHE["policy"][2]
 
 
