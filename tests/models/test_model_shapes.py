@@ -25,7 +25,7 @@ def test_loss_and_sampling_shapes(name):
     assert set(losses) == set(LOSS_KEYS)
     assert all(v.ndim == 0 and torch.isfinite(v) for v in losses.values())
     for term in LOSS_KEYS[1:]:
-        assert (float(losses[term]) > 0) == (term in model.active_loss_terms()), term
+        assert (float(losses[term].detach()) > 0) == (term in model.active_loss_terms()), term
     actions = model.sample_actions(cfg.fake_observation(2), num_steps=2)
     assert actions.shape == (2, cfg.horizon, cfg.action_dim) and torch.isfinite(actions).all()
 
