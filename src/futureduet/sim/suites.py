@@ -126,7 +126,7 @@ def _register_bimanual() -> None:
             rs("two-arm-lift", "TwoArmLift", "lift the pot with both arms by its two handles", "pot_root"),
             rs("two-arm-handover", "TwoArmHandover",
                "pick up the hammer with one arm and hand it over to the other", "hammer_root",
-               max_steps=350),  # ten phases, 140-200 steps when it works; 250 cut regrasps off
+               max_steps=350),  # expert: 130-300 steps (mean 158), a regrasp needs the margin
             rs("two-arm-peg-in-hole", "TwoArmPegInHole",
                "bring the peg and the hole together and insert the peg", "peg_main", ("body", "hole_main"),
                max_steps=300),
