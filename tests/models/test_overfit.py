@@ -17,6 +17,6 @@ def test_tiny_overfits_one_batch():
         opt.zero_grad()
         losses["total"].backward()
         opt.step()
-        first = first if first is not None else float(losses["total"])
-    final = float(model.compute_loss(batch, generator=torch.Generator().manual_seed(0))["total"])
+        first = first if first is not None else float(losses["total"].detach())
+    final = float(model.compute_loss(batch, generator=torch.Generator().manual_seed(0))["total"].detach())
     assert final < first / 10, (first, final)
