@@ -50,8 +50,6 @@ def main(argv: list[str]) -> int:
             kv_layers=_layers(args.kv_layers), draws=args.draws, min_cover=args.min_cover,
             num_steps=args.steps, intervention=not args.no_intervention, heatmaps=args.heatmaps,
             progress=not args.no_progress)
-        if cfg.draws < 1:
-            raise ValueError(f"--draws must be >= 1, got {cfg.draws}")
         results = run_diagnostics(cfg)
     except (ValueError, FileNotFoundError) as e:
         print(f"futureduet diagnose: error: {e}", file=sys.stderr)

@@ -10,6 +10,7 @@ import numpy as np
 from futureduet.data.lerobot_dataset import LeRobotDataset
 from futureduet.policy.spec import MAIN_IMAGE_KEY, PROMPT_KEY, STATE_KEY, camera_key_map
 from futureduet.sim.oracle import episode_skeleton_maps, load_episode, read_index
+from futureduet.sim.suites import dataset_key
 
 
 @dataclass(frozen=True)
@@ -18,6 +19,13 @@ class Query:
     frame: int
     task: str
     seed: int  # noise and background draws of this query (the same for every checkpoint)
+
+
+def _object_frames(data_dir, episode: int, min_object_pixels: int, min_frame: int) -> np.ndarray:
+    """Frames (>= min_frame) of an episode whose object mask has at least min_object_pixels."""
+    masks = load_episode(data_dir, episode)["masks"]  # (T, 2, H, W)
+    ok = np.nonzero(masks[:, 0].reshape(len(masks), -1).sum(1) >= min_object_pixels)[0]
+    return ok[ok >= min_frame]
 
 
 def select_queries(data_dir, n: int, *, seed: int = 0, min_object_pixels: int = 4,
@@ -35,6 +43,13 @@ def select_queries(data_dir, n: int, *, seed: int = 0, min_object_pixels: int = 
         by_task.setdefault(ds.task(ep), []).append(ep)
     for eps in by_task.values():
         rng.shuffle(eps)
+    frames: dict[int, np.ndarray] = {}  # eligible frames per episode, each episode read once
+
+    def eligible(ep: int) -> np.ndarray:
+        if ep not in frames:
+            frames[ep] = _object_frames(data_dir, ep, min_object_pixels, min_frame)
+        return frames[ep]
+
     queries: list[Query] = []
     cursor = {t: 0 for t in by_task}
     while len(queries) < n and any(cursor[t] < len(e) for t, e in by_task.items()):
@@ -43,20 +58,14 @@ def select_queries(data_dir, n: int, *, seed: int = 0, min_object_pixels: int = 
                 continue
             ep = eps[cursor[task]]
             cursor[task] += 1
-            masks = load_episode(data_dir, ep)["masks"]  # (T, 2, H, W)
-            ok = np.nonzero(masks[:, 0].reshape(len(masks), -1).sum(1) >= min_object_pixels)[0]
-            ok = ok[ok >= min_frame]
-            if ok.size:
-                queries.append(Query(ep, int(rng.choice(ok)), task, int(rng.integers(2**31))))
+            if eligible(ep).size:
+                queries.append(Query(ep, int(rng.choice(eligible(ep))), task, int(rng.integers(2**31))))
     if len(queries) < n:
         # Fewer episodes than queries: reuse episodes at other frames rather than fail.
         base = list(queries)
         while base and len(queries) < n:
             q = base[len(queries) % len(base)]
-            masks = load_episode(data_dir, q.episode)["masks"]
-            ok = np.nonzero(masks[:, 0].reshape(len(masks), -1).sum(1) >= min_object_pixels)[0]
-            ok = ok[ok >= min_frame]
-            queries.append(Query(q.episode, int(rng.choice(ok)), q.task, int(rng.integers(2**31))))
+            queries.append(Query(q.episode, int(rng.choice(eligible(q.episode))), q.task, int(rng.integers(2**31))))
     if not queries:
         raise ValueError(f"{data_dir}: no frame shows the task object ({min_object_pixels}+ mask pixels)")
     return queries
@@ -68,13 +77,17 @@ class QuerySource:
     def __init__(self, data_dir):
         self.data_dir = data_dir
         self.ds = LeRobotDataset(data_dir)
+        self._oracle: dict[Query, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def oracle(self, q: Query) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(main image (H, W, 3) uint8, object mask (H, W), robot skeleton map (H, W)) at q.frame."""
-        rec = load_episode(self.data_dir, q.episode)
-        skel = episode_skeleton_maps(rec)[q.frame, 0]
-        image = self.ds.frames(q.episode, "observation.images.main", [q.frame])[0]
-        return image, rec["masks"][q.frame, 0], skel
+        """(main image (H, W, 3) uint8, object mask (H, W), robot skeleton map (H, W)) at q.frame.
+        Kept per query: every checkpoint and the heatmaps read the same frames."""
+        if q not in self._oracle:
+            rec = load_episode(self.data_dir, q.episode)
+            one = {**rec, "link_positions": rec["link_positions"][q.frame : q.frame + 1]}  # rasterise this frame only
+            image = self.ds.frames(q.episode, dataset_key(MAIN_IMAGE_KEY), [q.frame])[0]
+            self._oracle[q] = (image, rec["masks"][q.frame, 0], episode_skeleton_maps(one)[0, 0])
+        return self._oracle[q]
 
     def model_inputs(self, policy, q: Query) -> dict:
         """Reset the policy, show it the frames its wrist history needs, return the model inputs
@@ -102,6 +115,3 @@ class QuerySource:
                 out = policy.prepare(obs)
         assert out is not None
         return out
-
-
-__all__ = ["MAIN_IMAGE_KEY", "Query", "QuerySource", "select_queries"]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +36,6 @@ class DiagnoseConfig:
     intervention: bool = True
     progress: bool = True
     heatmaps: int = 6  # queries drawn in heatmaps.png
-    extra: dict = field(default_factory=dict)
 
 
 def summarize(values: list[float]) -> dict[str, float]:
@@ -79,11 +78,8 @@ def diagnose_policy(policy, source: QuerySource, queries: list[Query], cfg: Diag
 
 
 def aggregate(rows: list[dict]) -> dict:
-    out = {"all": {m: summarize([r.get(m, float("nan")) for r in rows]) for m in METRICS}}
-    for task in sorted({r["task"] for r in rows}):
-        sub = [r for r in rows if r["task"] == task]
-        out[task] = {m: summarize([r.get(m, float("nan")) for r in sub]) for m in METRICS}
-    return out
+    groups = {"all": rows, **{t: [r for r in rows if r["task"] == t] for t in sorted({r["task"] for r in rows})}}
+    return {g: {m: summarize([r.get(m, float("nan")) for r in sub]) for m in METRICS} for g, sub in groups.items()}
 
 
 def run_diagnostics(cfg: DiagnoseConfig) -> dict:
@@ -91,6 +87,8 @@ def run_diagnostics(cfg: DiagnoseConfig) -> dict:
 
     if not cfg.checkpoints:
         raise ValueError("give at least one checkpoint")
+    if cfg.draws < 1:
+        raise ValueError(f"--draws must be >= 1, got {cfg.draws}")
     labels = list(cfg.labels) or [Path(c).name if Path(c).name not in ("deployed", "") else Path(c).parent.name
                                   for c in cfg.checkpoints]
     if len(labels) != len(cfg.checkpoints):
@@ -106,7 +104,7 @@ def run_diagnostics(cfg: DiagnoseConfig) -> dict:
                      "checkpoints": {}}
     all_maps = {}
     for ckpt, label in zip(cfg.checkpoints, labels):
-        policy = Policy.from_pretrained(ckpt, any_image_size=True, device="cpu" if not torch.cuda.is_available() else None)
+        policy = Policy.from_pretrained(ckpt, any_image_size=True)
         mcfg = policy.config
         rows, maps = diagnose_policy(policy, source, queries, cfg, label)
         results["checkpoints"][label] = {
