@@ -156,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     from futureduet.sim.cli import main as sim_main
     from futureduet.targets.cli import main as cache_main
     from futureduet.targets.teacher_cli import main as teacher_main
-    from futureduet.training.checkpointing import latest_checkpoint
+    from futureduet.training.checkpointing import latest_checkpoint, training_finished
     from futureduet.training.cli import main as train_main
 
     progress = [] if sys.stderr.isatty() else ["--no-progress"]
@@ -177,10 +177,9 @@ def main(argv: list[str] | None = None) -> int:
                   "--num-workers", "1"]
     if not sys.stderr.isatty():
         train_args.append("--no-progress")
-    last = latest_checkpoint(run / "checkpoints")
-    if last is not None:
+    if latest_checkpoint(run / "checkpoints") is not None:
         train_args.append("--resume")
-    if last is not None and last.name == f"step_{a.train_steps:08d}" and (run / "deployed").is_dir():
+    if training_finished(run, a.train_steps):
         print(f"training already finished in {run}")
         stages.times["train"] = 0.0
     else:

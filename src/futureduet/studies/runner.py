@@ -5,7 +5,8 @@ Layout of OUT (every stage resumes; re-running the same command continues where 
     OUT/data/                     expert demos (shared by all arms; or --data DIR)
     OUT/teacher/                  embedded V-JEPA-style teacher (only if an arm needs it)
     OUT/caches/<fingerprint>/     target caches, shared by arms whose cached targets agree
-    OUT/arms/<arm>/seed_<s>/      config.json, run/ (training, deployed/), eval/ (results.json)
+    OUT/arms/<arm>/seed_<s>/      config.json, run/ (training, deployed/), eval/ (results.json),
+                                  deployed_cost.json
     OUT/study.json, study.md, study.png
     OUT/readout/                  with --readout-queries N: `diagnose readout` over the arms
 
@@ -128,7 +129,7 @@ class Study:
     def run_arm(self, arm: Arm, seed: int) -> dict:
         from futureduet.eval.cli import main as eval_main
         from futureduet.targets.cli import main as cache_main
-        from futureduet.training.checkpointing import latest_checkpoint
+        from futureduet.training.checkpointing import latest_checkpoint, training_finished
         from futureduet.training.cli import main as train_main
 
         c = self.cfg
@@ -141,13 +142,13 @@ class Study:
         t0 = time.perf_counter()
         if not (cache / "cache.json").is_file():
             _check(cache_main(["--config", str(cfg_path), "--data", str(self.data), "--out", str(cache)]), "cache")
-        last = latest_checkpoint(run / "checkpoints")
-        if not (last is not None and last.name == f"step_{c.train_steps:08d}" and (run / "deployed").is_dir()):
+        trained = not training_finished(run, c.train_steps)
+        if trained:
             args = ["--config", str(cfg_path), "--data", str(self.data), "--cache", str(cache), "--out", str(run),
                     "--steps", str(c.train_steps), "--batch-size", str(c.batch_size), "--seed", str(seed),
                     "--save-every", str(max(c.train_steps // 4, 1)), "--keep-last", "1",
                     "--threads", str(c.threads), "--num-workers", "1", "--no-progress"]
-            if last is not None:
+            if latest_checkpoint(run / "checkpoints") is not None:
                 args.append("--resume")
             _check(train_main(args), "train")
         t_train = time.perf_counter() - t0
@@ -156,9 +157,12 @@ class Study:
                               "--episodes", str(c.eval_episodes), "--tasks", ",".join(self.tasks), "--out",
                               str(eval_dir), "--workers", str(c.workers), "--videos", "1", *self._progress()]), "eval")
         res = json.loads((eval_dir / "results.json").read_text())
+        cost_path = d / "deployed_cost.json"  # measured once per trained model, not on every resume
+        if trained or not cost_path.is_file():
+            cost_path.write_text(json.dumps(deployed_cost(run / "deployed")))
         return {"arm": arm.name, "seed": seed, "mean_success": res["mean_success"],
                 "tasks": {t: v["success"] for t, v in res["tasks"].items()},
-                "train_and_cache_s": round(t_train, 1), **deployed_cost(run / "deployed")}
+                "train_and_cache_s": round(t_train, 1), **json.loads(cost_path.read_text())}
 
     def _stale_eval(self, eval_dir: Path) -> bool:
         res = json.loads((eval_dir / "results.json").read_text())

@@ -53,6 +53,12 @@ def latest_checkpoint(root: Path) -> Path | None:
     return ckpts[-1][1] if ckpts else None
 
 
+def training_finished(run: Path, steps: int) -> bool:
+    """RUN trained to `steps` (its newest checkpoint is that step) and exported its deployed model."""
+    last = latest_checkpoint(run / "checkpoints")
+    return last == step_dir(run / "checkpoints", steps) and (run / "deployed").is_dir()
+
+
 def clean_stale(root: Path) -> None:
     """Remove temporary directories left by a write that was killed."""
     if root.is_dir():
