@@ -85,15 +85,12 @@ def build_dataloader(
         # "spawn" would re-import torch in every worker (~2 s each); fork is safe here because the
         # dataset opens its files lazily in each worker.
         multiprocessing_context="fork" if num_workers > 0 else None,
-        worker_init_fn=_worker_init,
+        worker_init_fn=worker_init,
         pin_memory=False,
     )
 
 
-def _worker_init(_: int) -> None:
+def worker_init(_: int) -> None:
     # One intra-op thread per worker: the workers already run in parallel, and an OpenMP pool
     # inherited through fork can deadlock at its first parallel region.
     torch.set_num_threads(1)
-
-
-worker_init = _worker_init  # public name for loaders built elsewhere (training/data.py)

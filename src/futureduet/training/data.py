@@ -17,7 +17,7 @@ from pathlib import Path
 
 import torch
 
-from futureduet.data.loader import EpochSampler, _worker_init
+from futureduet.data.loader import EpochSampler, worker_init
 
 
 class _ResumableSampler(EpochSampler):
@@ -68,7 +68,7 @@ class BatchStream:
             # Not persistent: each epoch (and each resume) re-creates the iterator with a new skip.
             persistent_workers=False,
             multiprocessing_context="fork" if num_workers > 0 else None,
-            worker_init_fn=_worker_init,
+            worker_init_fn=worker_init,
         )
         self._it = None
 
