@@ -56,6 +56,49 @@ def test_guard_names_the_term_and_stops():
         g.check(5, {"wrist": math.inf})
 
 
+def test_guard_counts_a_step_once_whatever_made_it_bad():
+    g = BadStepGuard(max_bad=3)
+    # finite losses, then a NaN gradient norm in the same step: one bad step, not a reset streak
+    for step in (1, 2):
+        losses = g.non_finite({"act": 1.0, "rgb": 2.0})
+        assert not losses
+        assert not g.record(step, {**losses, **g.non_finite({"grad_norm": math.nan})})
+        assert g.consecutive == step and g.total == step
+    assert "non-finite gradient in grad_norm=nan" in g.last_message
+    with pytest.raises(NonFiniteLoss, match="3 bad steps in a row"):
+        g.record(3, {"grad_norm": math.nan})
+
+
+def test_nan_gradient_run_stops_and_reports_skips(tmp_path, monkeypatch, capsys):
+    """Finite losses with NaN gradients (the focal-loss defect) must stop the run, not skip forever."""
+    import json
+
+    from futureduet.models.futureduet import FutureDuet
+
+    real = FutureDuet.compute_loss
+    calls = {"n": 0}
+
+    def poisoned(self, batch, generator=None):
+        out = real(self, batch, generator)
+        calls["n"] += 1
+        if calls["n"] == 2 or calls["n"] > 3:  # step 2 and steps 4.. back-propagate a NaN, loss stays finite
+            nan_grad = (out["total"] * 0.0).clamp_min(0.0).pow(0.75)  # 0 ** 0.75: infinite slope, NaN grad
+            out["total"] = out["total"] + nan_grad
+        return out
+
+    monkeypatch.setattr(FutureDuet, "compute_loss", poisoned)
+    run = tmp_path / "r"
+    assert main(train_args(run, "--steps", 20, "--save-every", 1, "--max-bad-steps", 3)) == 3
+    err = capsys.readouterr().err
+    assert "non-finite gradient in grad_norm=nan" in err and "Stopping" in err
+    assert [s for s, _ in ck.list_checkpoints(run / "checkpoints")][-1] == 3
+    rows = read_metrics(run)
+    assert [r["step"] for r in rows] == [1, 3]
+    assert rows[-1]["skipped_steps"] == 1 and rows[-1]["skipped_share"] == pytest.approx(1 / 3)
+    state = json.loads((run / "checkpoints" / "step_00000003" / "trainer_state.json").read_text())
+    assert state["bad_steps_total"] == 1
+
+
 def test_nan_run_stops_and_keeps_last_good_checkpoint(tmp_path, monkeypatch, capsys):
     from futureduet.models.futureduet import FutureDuet
 

@@ -29,6 +29,15 @@ def flow_action_loss(pred, target, weight, action_mask) -> torch.Tensor:
     return _masked_mean(per_step * weight[:, None], action_mask)
 
 
+# (1 - index)^gamma with gamma < 1 has an infinite derivative at 0 (a perfectly predicted map):
+# the base is clamped at a small epsilon, so a perfect map gets a zero gradient instead of NaN.
+_FOCAL_EPS = 1e-6
+
+
+def _focal(one_minus_index: torch.Tensor, gamma: float) -> torch.Tensor:
+    return one_minus_index.clamp_min(_FOCAL_EPS).pow(gamma)
+
+
 def focal_tversky_loss(logits, target, valid, alpha: float, beta: float, gamma: float, smooth: float = 1.0):
     """(1 - TI)^gamma with TI = TP / (TP + alpha FN + beta FP), per map; logits/target (..., H, W),
     valid (...) selects the maps that count (e.g. a task without a target region)."""
@@ -38,7 +47,7 @@ def focal_tversky_loss(logits, target, valid, alpha: float, beta: float, gamma: 
     fn = ((1 - p) * g).sum((-2, -1))
     fp = (p * (1 - g)).sum((-2, -1))
     ti = (tp + smooth) / (tp + alpha * fn + beta * fp + smooth)
-    return _masked_mean((1 - ti).clamp_min(0).pow(gamma), valid)
+    return _masked_mean(_focal(1 - ti, gamma), valid)
 
 
 def focal_dice_loss(logits, target, valid, gamma: float, smooth: float = 1.0):
@@ -47,7 +56,7 @@ def focal_dice_loss(logits, target, valid, gamma: float, smooth: float = 1.0):
     g = target.float()
     inter = (p * g).sum((-2, -1))
     dice = (2 * inter + smooth) / (p.sum((-2, -1)) + g.sum((-2, -1)) + smooth)
-    return _masked_mean((1 - dice).clamp_min(0).pow(gamma), valid)
+    return _masked_mean(_focal(1 - dice, gamma), valid)
 
 
 def masked_l1_loss(pred, target, element_mask) -> torch.Tensor:

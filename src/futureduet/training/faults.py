@@ -26,29 +26,42 @@ class NonFiniteLoss(RuntimeError):
 
 
 class BadStepGuard:
-    """Skips a step whose loss terms are not finite and names the terms; raises after
-    `max_bad` consecutive bad steps so the run stops with its last good checkpoint on disk."""
+    """Skips a step whose loss terms or gradient norm are not finite and names them; raises after
+    `max_bad` consecutive bad steps so the run stops with its last good checkpoint on disk.
 
-    def __init__(self, max_bad: int, consecutive: int = 0):
+    A step is judged once (`record`), whatever made it bad: judging the losses and then the gradient
+    norm separately reset the streak on the finite losses, so a run with NaN gradients never stopped."""
+
+    def __init__(self, max_bad: int, consecutive: int = 0, total: int = 0):
         self.max_bad = max_bad
         self.consecutive = consecutive
-        self.total = 0
+        self.total = total  # skipped steps over the whole run (kept across --resume)
+        self.last_message = ""
 
-    def check(self, step: int, losses: dict[str, float]) -> bool:
-        """True when the step may be applied. `losses` holds plain floats (already reduced)."""
-        bad = [k for k, v in losses.items() if not math.isfinite(v)]
+    @staticmethod
+    def non_finite(values: dict[str, float]) -> dict[str, float]:
+        """The entries of `values` (plain floats) that are NaN or infinite."""
+        return {k: v for k, v in values.items() if not math.isfinite(v)}
+
+    def record(self, step: int, bad: dict[str, float]) -> bool:
+        """Judge step `step` from everything found non-finite in it; True when it may be applied."""
         if not bad:
             self.consecutive = 0
             return True
         self.consecutive += 1
         self.total += 1
-        msg = (f"step {step}: non-finite loss in {', '.join(f'{k}={losses[k]}' for k in bad)}; "
-               f"step skipped ({self.consecutive}/{self.max_bad} consecutive)")
+        what = "gradient" if set(bad) == {"grad_norm"} else "loss"
+        msg = (f"step {step}: non-finite {what} in {', '.join(f'{k}={v}' for k, v in bad.items())}; "
+               f"step skipped ({self.consecutive}/{self.max_bad} consecutive, {self.total} in total)")
         if self.consecutive >= self.max_bad:
             raise NonFiniteLoss(msg + f". Stopping: {self.max_bad} bad steps in a row; the last good checkpoint "
                                 "is kept. Try a lower --lr, --grad-clip, or --mixed-precision no.")
         self.last_message = msg
         return False
+
+    def check(self, step: int, losses: dict[str, float]) -> bool:
+        """`record` for a step whose only figures are `losses`."""
+        return self.record(step, self.non_finite(losses))
 
 
 def is_oom(e: BaseException) -> bool:

@@ -141,6 +141,7 @@ def train(cfg: TrainConfig) -> int:
         stream.load_state(st["data"])
         start_step, samples_seen = int(st["step"]), int(st["samples_seen"])
         guard.consecutive = int(st.get("bad_steps", 0))
+        guard.total = int(st.get("bad_steps_total", 0))
         ck.restore_rng(resume["rng"], rank)
         if ema is not None and resume["ema"] is not None:
             ema.load_state_dict(resume["ema"])
@@ -169,6 +170,7 @@ def train(cfg: TrainConfig) -> int:
         if main:
             trainer_state = {"step": step, "samples_seen": samples_seen, "data": stream.state(),
                              "scheduler": _json_safe(scheduler.state_dict()), "bad_steps": guard.consecutive,
+                             "bad_steps_total": guard.total,
                              "world_size": world, "epoch": stream.epoch}
             rng_flat = {f"{k}_rank{r}": v for r, d in enumerate(rng) for k, v in d.items()}
             sd = {k.removeprefix("model."): v for k, v in state_dict.items()} if state_dict is not None else None
@@ -199,7 +201,7 @@ def train(cfg: TrainConfig) -> int:
                 if stop.requested:
                     code = EXIT_INTERRUPTED
                     break
-                sums, digests, ok = {}, [], True
+                sums, digests, bad = {}, [], {}
                 for micro in range(cfg.grad_accum):
                     batch = {k: v.to(acc.device, non_blocking=True) for k, v in stream.next(step, micro).items()}
                     digests.append(batch_digest(batch))
@@ -214,22 +216,23 @@ def train(cfg: TrainConfig) -> int:
                         keys = sorted(losses)
                         vals = acc.reduce(torch.stack([losses[k].detach().float() for k in keys]), "mean")
                         vals = dict(zip(keys, vals.tolist()))
-                        if not guard.check(step + 1, vals):
-                            ok = False
-                            log.write(guard.last_message)
+                        bad = guard.non_finite(vals)
+                        if bad:
                             break
                         acc.backward(losses["total"] / cfg.grad_accum)
                     for k, v in vals.items():
                         sums[k] = sums.get(k, 0.0) + v / cfg.grad_accum
                 gnorm, lr_used = float("nan"), scheduler.get_last_lr()[0]
-                if ok:
+                if not bad:
                     # DeepSpeed clips inside its engine (gradient_clipping in the config) and may
                     # report no norm before its first step: None is then logged as NaN, not a bad step.
                     norm = acc.clip_grad_norm_(trainable, cfg.grad_clip) if cfg.grad_clip > 0 else None
                     gnorm = float(norm) if norm is not None else float("nan")
-                    if norm is not None and not guard.check(step + 1, {"grad_norm": gnorm}):
-                        ok = False
-                        log.write(guard.last_message)
+                    if norm is not None:
+                        bad = guard.non_finite({"grad_norm": gnorm})
+                ok = guard.record(step + 1, bad)  # one verdict per step, whatever made it bad
+                if not ok:
+                    log.write(guard.last_message)
                 if ok:
                     optimizer.step()
                     if ema is not None:
@@ -241,6 +244,7 @@ def train(cfg: TrainConfig) -> int:
                 if ok and (step % cfg.log_every == 0 or step == cfg.final_step):
                     all_digests = gather_object(digests) if world > 1 else digests
                     row = {**sums, "lr": lr_used, "grad_norm": gnorm, "epoch": stream.epoch,
+                           "skipped_steps": guard.total, "skipped_share": guard.total / step,
                            "data_digest": all_digests}
                     log.log(step, row, samples=cfg.batch_size * cfg.grad_accum * world * cfg.log_every)
                 # No save inside a streak of skipped steps: the last good checkpoint stays the newest.
@@ -272,7 +276,7 @@ def train(cfg: TrainConfig) -> int:
             log.write(f"exported deployed model to {path}")
         if cfg.eval_every and main and path is not None:
             _periodic_eval(cfg, path, step, log)
-        _write_summary(acc, run, wrapper, step, main, world)
+        _write_summary(acc, run, wrapper, step, main, world, guard)
     acc.wait_for_everyone()
     log.close()
     acc.end_training()
@@ -289,8 +293,8 @@ def _periodic_eval(cfg: TrainConfig, policy_dir: Path | None, step: int, log: Ru
     log.write(f"step {step}: eval {cfg.eval_suite} success {summary.get('mean_success', float('nan')):.3f}")
 
 
-def _write_summary(acc, run: Path, wrapper, step: int, main: bool, world: int) -> None:
-    """Per-rank weight checksums (equal on every rank after DDP) and the final step."""
+def _write_summary(acc, run: Path, wrapper, step: int, main: bool, world: int, guard: BadStepGuard) -> None:
+    """Per-rank weight checksums (equal on every rank after DDP), the final step and the skipped steps."""
     import json
 
     from accelerate.utils import gather_object
@@ -302,7 +306,9 @@ def _write_summary(acc, run: Path, wrapper, step: int, main: bool, world: int) -
         sums = [float(v.sum()), float((v * v).sum()), float((v * torch.arange(v.numel(), dtype=torch.float64)).sum())]
     all_sums = gather_object([sums]) if world > 1 else [sums]
     if main:
-        (run / "summary.json").write_text(json.dumps({"step": step, "world_size": world, "rank_param_checksums": all_sums}))
+        (run / "summary.json").write_text(json.dumps({"step": step, "world_size": world, "rank_param_checksums": all_sums,
+                                                       "skipped_steps": guard.total,
+                                                       "skipped_share": guard.total / max(step, 1)}))
 
 
 def _json_safe(obj):
