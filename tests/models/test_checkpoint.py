@@ -43,8 +43,10 @@ def test_corrupt_checkpoints_fail_clearly(tmp_path):
     d = cfg.create_model().save_pretrained(tmp_path / "c")
     w = d / "model.safetensors"
     w.write_bytes(w.read_bytes()[: w.stat().st_size // 2])
-    with pytest.raises(CheckpointError, match="model.safetensors could not be read"):
+    with pytest.raises(CheckpointError, match="model.safetensors does not match its sha256"):
         FutureDuet.from_pretrained(d)
+    with pytest.raises(CheckpointError, match="model.safetensors could not be read"):
+        FutureDuet.from_pretrained(d, verify=False)
     d = cfg.create_model().save_pretrained(tmp_path / "c")
     conf = json.loads((d / "config.json").read_text())
     conf["action_dim"] = 7
@@ -67,3 +69,34 @@ def test_save_replaces_atomically(tmp_path):
     k = "action_dit.action_in.weight"
     assert torch.equal(loaded.state_dict()[k], m2.state_dict()[k])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x"]
+
+
+def test_one_flipped_weight_byte_is_refused_unless_no_verify(tmp_path):
+    cfg = fd.get_config("tiny")
+    d = cfg.create_model().save_pretrained(tmp_path / "c")
+    meta = json.loads((d / "meta.json").read_text())
+    assert set(meta["sha256"]) == {"model.safetensors"} and len(meta["sha256"]["model.safetensors"]) == 64
+    w = d / "model.safetensors"
+    data = bytearray(w.read_bytes())
+    data[len(data) // 2] ^= 0x01  # inside a tensor's bytes: safetensors' header check cannot see it
+    w.write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match="does not match its sha256"):
+        FutureDuet.from_pretrained(d)
+    FutureDuet.from_pretrained(d, verify=False)  # the documented escape for huge files
+
+
+def test_checkpoint_without_manifest_still_loads(tmp_path):
+    d = fd.get_config("tiny").create_model().save_pretrained(tmp_path / "c")
+    meta = json.loads((d / "meta.json").read_text())
+    del meta["sha256"]
+    (d / "meta.json").write_text(json.dumps(meta))
+    assert FutureDuet.from_pretrained(d).cfg.name == "tiny"
+
+
+@pytest.mark.parametrize("std, why", [(-1.0, "must be >= 0"), (1e308, "beyond float32 range")])
+def test_norm_stats_with_unusable_std_are_refused(tmp_path, std, why):
+    model = fd.get_config("tiny").create_model()
+    model.norm_stats = {"action": {**STATS["action"], "std": [1.0, std, 1.0, 1.0]}}
+    d = model.save_pretrained(tmp_path / "c")
+    with pytest.raises(CheckpointError, match=f"norm_stats.json.*{why}"):
+        FutureDuet.from_pretrained(d)

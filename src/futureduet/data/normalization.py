@@ -35,6 +35,7 @@ MODES = ("zscore", "minmax", "identity")
 EPS = 1e-6
 FIELDS = ("mode", "mean", "std", "min", "max")
 FILE_NAME = "norm_stats.json"
+_F32_MAX = float(np.finfo(np.float32).max)
 
 
 class NormStatsError(ValueError):
@@ -63,6 +64,12 @@ class FeatureStats:
             vals = getattr(self, name)
             if not all(math.isfinite(v) for v in vals):
                 raise NormStatsError(f"'{name}' has non-finite values: {list(vals)}")
+            # Deployment normalises in float32: a larger magnitude (a std of 1e308) turns every
+            # un-normalised action into inf.
+            if any(abs(v) > _F32_MAX for v in vals):
+                raise NormStatsError(f"'{name}' has values beyond float32 range (|v| > {_F32_MAX:.3g}): {list(vals)}")
+        if any(v < 0 for v in self.std):
+            raise NormStatsError(f"'std' must be >= 0, got {list(self.std)}")
 
     @property
     def dim(self) -> int:

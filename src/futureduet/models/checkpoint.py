@@ -4,14 +4,23 @@ Layout of a checkpoint directory:
     config.json        FutureDuetConfig as a dict (pretrained paths are kept for the record only)
     model.safetensors  the state dict (a deployed model holds no auxiliary parameter)
     meta.json          {"format": "futureduet", "version": 1, "deployed": bool,
-                        "backbone_configs": {...}}  (the VAE / teacher architectures actually loaded)
+                        "backbone_configs": {...},  (the VAE / teacher architectures actually loaded)
+                        "sha256": {"model.safetensors": hex}}  (every weight file of the directory)
     norm_stats.json    normalisation statistics (optional; see docs/interfaces.md)
+
+Integrity: safetensors checks its header, not the tensor bytes, so a flipped byte in the middle of
+the weights would load and serve. `from_pretrained` therefore hashes every file listed under
+`sha256` and refuses a mismatch; `verify=False` (`futureduet serve --no-verify`) skips the hashing
+for very large files (about 2 s per GB). A checkpoint written before the manifest existed has no
+`sha256` entry and loads with a warning.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
+import logging
 import os
 import shutil
 import tempfile
@@ -21,6 +30,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 FORMAT, VERSION = "futureduet", 1
+log = logging.getLogger("futureduet.checkpoint")
 
 
 class CheckpointError(ValueError):
@@ -41,6 +51,43 @@ def _read_json(path: Path) -> dict:
 
 def _write_json(path: Path, data: dict) -> None:
     path.write_text(json.dumps(data, indent=2, sort_keys=True))
+
+
+# ----------------------------------------------------------------------------- sha256 manifest
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 22):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def record_sha256(directory: Path, names: list[str]) -> None:
+    """Add the sha256 of `names` (files of `directory`) to its meta.json (replacing older entries)."""
+    meta = _read_json(directory / "meta.json")
+    sums = dict(meta.get("sha256") or {})
+    sums.update({n: file_sha256(directory / n) for n in names})
+    meta["sha256"] = sums
+    _write_json(directory / "meta.json", meta)
+
+
+def verify_sha256(directory: Path, meta: dict) -> None:
+    """Check every file listed in meta["sha256"]; `CheckpointError` naming the first bad one."""
+    sums = meta.get("sha256")
+    if sums is None:
+        log.warning("%s: meta.json has no sha256 manifest (an older checkpoint): weights are not verified", directory)
+        return
+    if not isinstance(sums, dict):
+        raise CheckpointError(f"{directory / 'meta.json'}: 'sha256' must map file names to hex digests")
+    for name, want in sorted(sums.items()):
+        f = directory / name
+        if not f.is_file():
+            raise CheckpointError(f"checkpoint file missing: {f}")
+        if file_sha256(f) != want:
+            raise CheckpointError(
+                f"{f} does not match its sha256 in meta.json: the file is corrupt or was modified "
+                "(re-copy it; --no-verify skips this check)"
+            )
 
 
 def _backbone_configs(model) -> dict:
@@ -81,6 +128,7 @@ class CheckpointMixin:
         )
         if self.norm_stats is not None:
             _write_json(tmp / "norm_stats.json", self.norm_stats)
+        record_sha256(tmp, ["model.safetensors"])
         if out.exists():
             old = out.with_name(f".{out.name}.old")
             os.replace(out, old)
@@ -91,7 +139,10 @@ class CheckpointMixin:
         return out
 
     @classmethod
-    def from_pretrained(cls, directory: str | os.PathLike, map_location: str | torch.device = "cpu"):
+    def from_pretrained(
+        cls, directory: str | os.PathLike, map_location: str | torch.device = "cpu", *, verify: bool = True
+    ):
+        """Load a checkpoint; `verify=False` skips the sha256 check of the weight files."""
         from futureduet.configs.schema import ConfigError, FutureDuetConfig
 
         d = Path(directory)
@@ -112,6 +163,8 @@ class CheckpointMixin:
         weights = d / "model.safetensors"
         if not weights.is_file():
             raise CheckpointError(f"checkpoint file missing: {weights}")
+        if verify:
+            verify_sha256(d, meta)
         try:
             state = load_file(str(weights), device=str(map_location))
         except Exception as e:  # noqa: BLE001 -- safetensors raises its own error types for truncated/corrupt files
@@ -119,8 +172,19 @@ class CheckpointMixin:
         _load_strict(model, state, weights)
         model.cfg = cfg
         if (d / "norm_stats.json").is_file():
-            model.norm_stats = _read_json(d / "norm_stats.json")
+            model.norm_stats = _read_norm_stats(d / "norm_stats.json")
         return model
+
+
+def _read_norm_stats(path: Path) -> dict:
+    from futureduet.data.normalization import Normalizer, NormStatsError
+
+    data = _read_json(path)
+    try:
+        Normalizer.from_dict(data)  # the same checks the policy applies (finite, std >= 0, ...)
+    except NormStatsError as e:
+        raise CheckpointError(f"{path}: {e}") from None
+    return data
 
 
 def _build(cls, cfg, backbone_configs: dict):

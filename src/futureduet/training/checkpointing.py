@@ -13,7 +13,11 @@ Each checkpoint directory is a complete FutureDuet checkpoint (`FutureDuet.from_
 Atomicity: everything is written into a hidden sibling `.tmp-step_...` and renamed into place in
 one `os.replace`; only names matching `step_<8 digits>` count as checkpoints, so a process killed
 at any moment leaves either the previous set or the new complete one, never a half-written one.
-Stale temporary directories are removed the next time a run starts.
+Stale temporary directories are removed the next time a run starts, and so are the export's
+(`RUN/.deployed.*`, left when a kill lands inside `save_pretrained`).
+
+Integrity: meta.json's sha256 manifest (models/checkpoint.py) covers model.safetensors and
+ema.safetensors, and `read_checkpoint` checks it before resuming.
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ from pathlib import Path
 
 import torch
 from safetensors.torch import load_file, save_file
+
+from futureduet.models.checkpoint import CheckpointError, record_sha256, verify_sha256
 
 STEP_RE = re.compile(r"^step_(\d{8})$")
 REQUIRED = ("config.json", "model.safetensors", "meta.json", "train_config.json", "trainer_state.json", "optimizer.pt")
@@ -60,11 +66,15 @@ def training_finished(run: Path, steps: int) -> bool:
 
 
 def clean_stale(root: Path) -> None:
-    """Remove temporary directories left by a write that was killed."""
+    """Remove temporary directories left by a write that was killed: under RUN/checkpoints (`root`)
+    and the deployed export's siblings in RUN (`.deployed.<random>` staging, `.deployed.old`)."""
+    stale = []
     if root.is_dir():
-        for p in root.iterdir():
-            if p.name.startswith((".tmp-", ".step_")):
-                shutil.rmtree(p, ignore_errors=True)
+        stale += [p for p in root.iterdir() if p.name.startswith((".tmp-", ".step_"))]
+    if root.parent.is_dir():
+        stale += [p for p in root.parent.iterdir() if p.name.startswith(".deployed.") and p.is_dir()]
+    for p in stale:
+        shutil.rmtree(p, ignore_errors=True)
 
 
 def prune(root: Path, keep_last: int) -> None:
@@ -123,6 +133,7 @@ def write_checkpoint(
         save_file({k: v.detach().contiguous().cpu() for k, v in ema_state.items()}, str(stage / "ema.safetensors"))
     for name, src in (extra_dirs or {}).items():
         os.replace(src, stage / name)
+    record_sha256(stage, [n for n in ("model.safetensors", "ema.safetensors") if (stage / n).is_file()])
     _fsync_tree(stage)
     if _before_rename is not None:
         _before_rename(stage)
@@ -143,6 +154,10 @@ def read_checkpoint(path: Path) -> dict:
     missing = [n for n in REQUIRED if not (path / n).is_file()]
     if missing:
         raise ResumeError(f"{path} is not a complete training checkpoint (missing {', '.join(missing)})")
+    try:
+        verify_sha256(path, json.loads((path / "meta.json").read_text()))
+    except (CheckpointError, json.JSONDecodeError) as e:
+        raise ResumeError(f"{path}: {e}") from None
     try:
         out = {
             "model": load_file(str(path / "model.safetensors")),

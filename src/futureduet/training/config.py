@@ -95,6 +95,8 @@ class TrainConfig:
         if self.data is not None and not Path(self.data).is_dir():
             errs.append(f"--data {self.data}: not a directory")
         if self.cache is not None and not Path(self.cache).is_dir():
+        if Path(self.out).exists() and not Path(self.out).is_dir():
+            errs.append(f"--out {self.out}: exists and is not a directory (the run directory)")
             errs.append(f"--cache {self.cache}: not a directory (build it with `futureduet cache`)")
         if errs:
             raise ConfigError("invalid training config:\n  - " + "\n  - ".join(errs))
@@ -117,8 +119,10 @@ class TrainConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ConfigError(f"train_config.json: unknown fields {unknown}")
-        if "betas" in data:
-            data["betas"] = tuple(data["betas"])
+        # JSON has no tuples: give tuple fields their type back (a list default also makes tyro warn).
+        for f in dataclasses.fields(cls):
+            if str(f.type).startswith("tuple") and isinstance(data.get(f.name), list):
+                data[f.name] = tuple(data[f.name])
         return cls(model=model, **data)
 
     def save(self, path: Path) -> None:
@@ -127,7 +131,8 @@ class TrainConfig:
 
 # Fields that may change between a run and its resumption without changing what is computed.
 RESUMABLE_CHANGES = frozenset({
-    "stop_at", "resume", "progress", "tensorboard", "wandb", "wandb_project", "eval_every", "eval_episodes",
+# `out` is where the run lives, not a setting: a copied or moved run directory resumes.
+    "out", "stop_at", "resume", "progress", "tensorboard", "wandb", "wandb_project", "eval_every", "eval_episodes",
     "eval_workers", "eval_suite", "eval_tasks", "num_workers", "threads", "save_every", "keep_last", "log_every",
     "export_deployed", "max_bad_steps",
 })
