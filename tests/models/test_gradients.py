@@ -1,5 +1,7 @@
 """Where each loss term's gradient goes (the paper's stop-gradient and shared-decoder claims)."""
 
+import dataclasses
+
 import pytest
 import torch
 
@@ -50,3 +52,35 @@ def test_rgb_loss_trains_videodit_only(setup):
     g = _grad_norms(*setup, "rgb")
     assert g["video_dit"] > 0
     assert g["action_dit"] == 0.0 and g["wrist_encoder"] == 0.0 and g["duet_interface"] == 0.0
+
+
+def _arm_configs():
+    from futureduet.studies.specs import STUDIES
+
+    out = {f"{s}/{a.name}": a.config("tiny") for s, st in STUDIES.items() for a in st.arms}
+    out["tiny-bimanual"] = fd.get_config("tiny-bimanual")
+    out["fastwam-tiny-bimanual"] = fd.get_config("fastwam-tiny-bimanual")
+    # The training tests' small model lists each of its 2 blocks twice (4 decoder inputs): every
+    # reassemble and fusion stage must still be reached.
+    small = fd.get_config("tiny")
+    out["tiny-2-layers-dpt-0101"] = small.replace(
+        video=dataclasses.replace(small.video, num_layers=2), aux=dataclasses.replace(small.aux, dpt_layers=(0, 1, 0, 1))
+    ).validate()
+    return out
+
+
+@pytest.mark.parametrize("name,cfg", list(_arm_configs().items()), ids=list(_arm_configs()))
+def test_every_trainable_parameter_gets_a_gradient(name, cfg):
+    """What lets training run DDP with find_unused_parameters=False (training/config.py): a parameter
+    that no loss reaches would hang or fail DDP's gradient reduction."""
+    torch.manual_seed(0)
+    model = cfg.create_model().train()
+    model.compute_loss(cfg.fake_batch(2), generator=torch.Generator().manual_seed(1))["total"].backward()
+    unused = [n for n, p in model.named_parameters() if p.requires_grad and p.grad is None]
+    assert unused == []
+
+
+def test_ddp_does_not_search_for_unused_parameters():
+    from futureduet.training.config import TrainConfig
+
+    assert TrainConfig.ddp_find_unused is False

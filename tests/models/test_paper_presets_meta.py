@@ -16,4 +16,5 @@ def test_meta_build_and_parameter_counts(name):
     assert 0.9e9 < counts["action_dit"] < 1.15e9
     print(name, {k: f"{v / 1e6:.1f}M" for k, v in counts.items()})
     if name.startswith("paper"):
-        assert counts["wrist_encoder"] < 0.02 * counts["video_dit"]  # "lightweight"
+        # "lightweight": 7.8 M, 0.16% of the VideoDiT (docs/architecture.md quotes this number)
+        assert 0.0015 < counts["wrist_encoder"] / counts["video_dit"] < 0.0017

@@ -171,8 +171,9 @@ class FutureDuet(CheckpointMixin, nn.Module):
         return new_fut, new_act
 
     def _joint(self, ctx_kv, text_kv, act_kv, fut, act):
-        """Run all joint blocks; returns final future/action tokens and the DPT features."""
-        feats = []
+        """Run all joint blocks; returns final future/action tokens and the DPT features (one per
+        entry of aux.dpt_layers, in that order: a block listed twice feeds two decoder inputs)."""
+        feats = {}
         xf = fut[0] if fut is not None else None
         xa = act[0]
         for i in range(self.video_dit.num_layers):
@@ -183,8 +184,8 @@ class FutureDuet(CheckpointMixin, nn.Module):
             else:
                 xf, xa = self._joint_block(i, ctx_kv[i], f, a, text_kv[i], act_kv[i])
             if i in self._dpt_layers:
-                feats.append(xf)
-        return xf, xa, feats
+                feats[i] = xf
+        return xf, xa, [feats[i] for i in self._dpt_layers]
 
     def _action_stream(self, noisy_actions: torch.Tensor, sigma: torch.Tensor):
         temb, proj = self.action_dit.time(self.schedule.timesteps(sigma), noisy_actions.dtype)

@@ -50,9 +50,10 @@ class TrainConfig:
     gradient_checkpointing: bool = False
     threads: int | None = None  # torch intra-op threads on CPU (None: 1 for tiny models, see cli.py)
     num_workers: int = 2
-    # DDP: tolerate trainable parameters that get no gradient in a step. Needed today: the DPT
-    # decoder's last fusion stage has a skip unit that no input reaches (dpt_decoder.fusion.3.skip_unit).
-    ddp_find_unused: bool = True
+    # DDP: tolerate trainable parameters that get no gradient in a step. Off: every trainable
+    # parameter of every preset and study arm gets a gradient from compute_loss
+    # (tests/models/test_gradients.py checks it), and the unused-parameter search costs a graph walk per step.
+    ddp_find_unused: bool = False
     # ---- checkpoints ----
     save_every: int = 500
     keep_last: int = 3
