@@ -1,8 +1,9 @@
 """Training-only DPT-style decoder over noisy intermediate VideoDiT features, with a mask head
 (focal-Tversky) and a skeleton head (focal-Dice).
 
-Reassemble: the future-frame tokens of each selected VideoDiT block become a feature map at the
-token grid (h', w'), projected and resampled to four scales (x4, x2, x1, x0.5), as in DPT.
+Reassemble: the future-frame main-view tokens of each selected VideoDiT block (with tiled views,
+the wrist tiles are cut away first: the targets are maps of the main camera) become a feature map
+at the main view's token grid (h', w'), projected and resampled to four scales (x4, x2, x1, x0.5), as in DPT.
 Fusion: residual conv units merge the scales coarse to fine. Heads predict, for every future
 latent frame k, interaction masks and skeleton maps at the raw offset delta_k, at `aux.map_size`.
 The decoder shares its features across both heads, so both losses shape the same VideoDiT features.

@@ -201,6 +201,20 @@ class FutureDuet(CheckpointMixin, nn.Module):
             return torch.ones(hw[0] // ph * hw[1] // pw, dtype=torch.bool)
         return main_region_mask(c.main_image_size, c.wrist.num_views, c.codec.spatial_factor * ph).flatten()
 
+    def _main_view_features(self, feats: list[torch.Tensor], frames: int):
+        """Future tokens of the main view only, and their grid: the cached masks and skeletons cover
+        the main camera, so with tiled (unified) views the wrist tiles must not reach the decoder."""
+        c = self.cfg
+        _, ph, pw = c.video.patch_size
+        f = c.codec.spatial_factor
+        grid = (c.main_image_size[0] // (f * ph), c.main_image_size[1] // (f * pw))
+        keep = self.main_view_token_mask()
+        if bool(keep.all()):
+            return feats, grid
+        keep = keep.to(feats[0].device)
+        # (B, K*L, D) -> (B, K, L, D) -> main tokens (B, K*h'*w', D), row-major like patchify.
+        return [x.unflatten(1, (frames, -1))[:, :, keep].flatten(1, 2) for x in feats], grid
+
     # ================================================================== training
     def training_predictions(self, batch: dict, generator: torch.Generator | None = None) -> dict:
         """The training graph's outputs and targets (compute_loss reduces them to losses)."""
@@ -240,7 +254,7 @@ class FutureDuet(CheckpointMixin, nn.Module):
             "sigma_video": sig_v, "maps": {}, "wrist_pred": None,
         }
         if self.dpt_decoder is not None:
-            grid = (c.latent_size[0] // c.video.patch_size[1], c.latent_size[1] // c.video.patch_size[2])
+            feats, grid = self._main_view_features(feats, fut.shape[2])
             out["maps"] = self.dpt_decoder(feats, fut.shape[2], grid)
         if self.wrist_predictor is not None:
             # sg[S_task]: the wrist objective must not update the main stream through its conditioning.
