@@ -15,8 +15,13 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--policy", required=True, help="'expert', a checkpoint directory, or ws://host:port")
     s.add_argument("--suite", required=True, help=f"one of: {', '.join(SUITES)}")
     s.add_argument("--setting", default="clean", help=f"one of: {', '.join(SETTINGS)}")
-    s.add_argument("--episodes", type=int, default=20, help="episodes per task")
-    s.add_argument("--seed", type=int, default=EVAL_SEED_BASE, help="first evaluation seed")
+    s.add_argument("--episodes", type=int, default=None, help="episodes per task (default 20)")
+    s.add_argument("--seed", type=int, default=None, help=f"first evaluation seed (default {EVAL_SEED_BASE})")
+    s.add_argument("--seeds-from", default=None, metavar="RESULTS.json",
+                   help="run exactly the tasks and per-task seeds of another evaluation's results.json")
+    s.add_argument("--client", default="exact", choices=("exact", "openpi"),
+                   help="ws:// only: 'exact' (RemotePolicy: resets, every executed frame) or 'openpi' "
+                        "(plain WebsocketClientPolicy: one query per replan, no extensions)")
     s.add_argument("--out", required=True, help="output directory (re-running resumes)")
     s.add_argument("--workers", type=int, default=1)
     s.add_argument("--image-size", type=int, default=64)
@@ -37,12 +42,18 @@ def main(argv: list[str]) -> int:
         return 2
     from futureduet.eval.sim_eval import EvalConfig, markdown_table, run_eval
 
-    cfg = EvalConfig(policy=args.policy, suite=args.suite, setting=args.setting, episodes=args.episodes,
-                     seed=args.seed, out=args.out, workers=args.workers, image_size=args.image_size,
-                     tasks=tuple(t for t in args.tasks.split(",") if t), replan_steps=args.replan_steps,
-                     videos=args.videos, allow_demo_seeds=args.allow_demo_seeds,
-                     progress=not args.no_progress)
+    if args.seeds_from and (args.episodes is not None or args.seed is not None):
+        print("futureduet eval: error: --seeds-from takes the episodes and seeds from that file; "
+              "drop --episodes / --seed", file=sys.stderr)
+        return 2
     try:
+        cfg = EvalConfig(policy=args.policy, suite=args.suite, setting=args.setting,
+                         episodes=20 if args.episodes is None else args.episodes,
+                         seed=EVAL_SEED_BASE if args.seed is None else args.seed, out=args.out,
+                         workers=args.workers, image_size=args.image_size,
+                         tasks=tuple(t for t in args.tasks.split(",") if t), replan_steps=args.replan_steps,
+                         videos=args.videos, allow_demo_seeds=args.allow_demo_seeds,
+                         progress=not args.no_progress, seeds_from=args.seeds_from, client=args.client)
         summary = run_eval(cfg)
     except (UnknownNameError, ValueError, ConnectionError, FileNotFoundError) as e:
         print(f"futureduet eval: error: {e}", file=sys.stderr)

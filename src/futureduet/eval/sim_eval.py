@@ -10,8 +10,9 @@ start; a mismatch fails before any episode runs, naming both shapes.
 Output directory::
 
     DIR/episodes/<task>/seed_<seed>.json   one file per finished episode (resume cache)
-    DIR/results.json                       mean_success, tasks{name: {success, episodes}}, ...
-    DIR/results.md                         markdown table
+    DIR/results.json                       mean_success, pooled, tasks{name: {success, successes,
+                                           episodes, ci95}}, task_seeds{name: [seeds]}, ...
+    DIR/results.md                         markdown table (episode counts and Wilson intervals)
     DIR/success.png                        bar chart of per-task success
     DIR/videos/<task>_seed<seed>.mp4       a few rollouts, main and wrist views side by side
 """
@@ -30,6 +31,7 @@ from urllib.parse import urlparse
 
 import numpy as np
 
+from futureduet.eval.stats import rate_summary
 from futureduet.sim.suites import EVAL_SEED_BASE, SuiteSpec, get_suite, resolve_run
 
 _CACHE: dict = {}
@@ -50,6 +52,12 @@ class EvalConfig:
     videos: int = 3
     allow_demo_seeds: bool = False
     progress: bool = True
+    # Another evaluation's results.json: run exactly its tasks and per-task seeds (a paired comparison).
+    seeds_from: str | None = None
+    # How a ws:// policy is driven: "exact" (RemotePolicy: control/reset at each episode start and
+    # every executed frame sent as observe_only) or "openpi" (openpi-client's WebsocketClientPolicy
+    # as openpi's examples use it: one query per replan_steps actions, no extensions).
+    client: str = "exact"
 
 
 # ---- policies -------------------------------------------------------------------------------------
@@ -64,7 +72,7 @@ def policy_kind(policy: str) -> str:
                      "existing checkpoint directory")
 
 
-def _connect(address: str):
+def _connect(address: str, client: str = "exact"):
     url = urlparse(address)
     if not url.hostname or not url.port:
         raise ValueError(f"websocket address '{address}' must look like ws://host:port")
@@ -72,15 +80,35 @@ def _connect(address: str):
         socket.create_connection((url.hostname, url.port), timeout=5).close()
     except OSError as e:
         raise ConnectionError(f"cannot reach policy server {address}: {e}") from None
+    if client == "openpi":
+        # The plain client, exactly as openpi's examples drive a server: it only sends the frames
+        # it plans on and never resets; the server's history contract has to cope with that.
+        from openpi_client.websocket_client_policy import WebsocketClientPolicy
+
+        return _PlainClient(WebsocketClientPolicy(host=address))
     # RemotePolicy speaks openpi's protocol plus FutureDuet's reset/observe control keys, so the
-    # server-side episode history gets every executed frame and restarts with each episode
-    # (openpi-client's WebsocketClientPolicy would send only the re-planning frames).
+    # server-side episode history gets every executed frame and restarts with each episode.
     from futureduet.policy.remote import RemotePolicy
 
     return RemotePolicy(address, connect_timeout=10)
 
 
-def load_policy(policy: str, env=None):
+class _PlainClient:
+    """openpi-client's WebsocketClientPolicy with `metadata` spelled as RemotePolicy spells it.
+    No `observe`: run_episode then sends only the re-planning frames, as openpi's broker does."""
+
+    def __init__(self, client):
+        self._client = client
+        self.metadata = dict(client.get_server_metadata())
+
+    def reset(self) -> None:
+        self._client.reset()  # a no-op in openpi-client: nothing reaches the server
+
+    def infer(self, obs: dict) -> dict:
+        return self._client.infer(obs)
+
+
+def load_policy(policy: str, env=None, client: str = "exact"):
     """Returns (policy object with reset/infer, metadata dict)."""
     kind = policy_kind(policy)
     if kind == "expert":
@@ -88,7 +116,7 @@ def load_policy(policy: str, env=None):
 
         return ExpertPolicy(env), {"replan_steps": 1}
     if kind == "websocket":
-        client = _connect(policy)
+        client = _connect(policy, client)
         return client, dict(client.metadata)
     import torch
 
@@ -136,16 +164,16 @@ def _policy_identity(policy: str) -> tuple:
     return (policy,)
 
 
-def worker_policy(policy: str):
+def worker_policy(policy: str, client: str = "exact"):
     """One connection / model per worker process, reused across that policy's episodes. With
     --workers 1 the episodes run in the calling process, which may evaluate several policies one
     after another (`futureduet study run`, training's periodic eval), so a policy with another
     identity replaces the cached one."""
-    ident = _policy_identity(policy)
+    ident = (*_policy_identity(policy), client)
     cached = _CACHE.get("policy")
     if cached is None or cached[0] != ident:
         _CACHE.pop("policy", None)  # release the previous model / connection before loading
-        _CACHE["policy"] = (ident, *load_policy(policy))
+        _CACHE["policy"] = (ident, *load_policy(policy, client=client))
     return _CACHE["policy"][1], _CACHE["policy"][2]
 
 
@@ -162,7 +190,7 @@ def eval_job(cfg_dict: dict, task: str, seed: int, video: bool) -> dict:
         if policy_kind(cfg.policy) == "expert":
             policy, meta = load_policy("expert", env)
         else:
-            policy, meta = worker_policy(cfg.policy)
+            policy, meta = worker_policy(cfg.policy, cfg.client)
         replan = cfg.replan_steps or int(meta.get("replan_steps", 1) or 1)
         res = run_episode(env, policy, seed, replan_steps=replan, video=video)
     except Exception as e:  # noqa: BLE001 - one broken episode must not stop the run
@@ -196,22 +224,64 @@ def write_mp4(path: Path, frames: np.ndarray, fps: int) -> None:
 
 
 # ---- the harness ----------------------------------------------------------------------------------
+def seeds_from_results(path: str | Path, suite: str, tasks: list[str] | None) -> dict[str, list[int]]:
+    """The per-task seeds another `eval sim` run used, read from its results.json. Raises
+    ValueError when that run was on another suite or another task set than this one asks for."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "results.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"--seeds-from {path}: no such results.json")
+    try:
+        other = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"--seeds-from {path}: not a JSON file ({e})") from None
+    if not isinstance(other, dict) or "suite" not in other or "tasks" not in other:
+        raise ValueError(f"--seeds-from {path}: not an `eval sim` results.json (no 'suite' / 'tasks')")
+    if other["suite"] != suite:
+        raise ValueError(f"--seeds-from {path} evaluated suite '{other['suite']}', this run asks for '{suite}'")
+    if "task_seeds" in other:
+        plan = {t: [int(x) for x in v] for t, v in other["task_seeds"].items()}
+    else:  # results.json written before per-task seeds were recorded: one seed range for every task
+        first, last = (int(x) for x in other["seeds"])
+        plan = {t: list(range(first, last + 1)) for t in other["tasks"]}
+    if tasks and sorted(tasks) != sorted(plan):
+        raise ValueError(f"--seeds-from {path} evaluated tasks {sorted(plan)}, this run asks for {sorted(tasks)}")
+    return plan
+
+
+def seed_plan(cfg: EvalConfig, suite: SuiteSpec, tasks) -> dict[str, list[int]]:
+    """Task name -> the evaluation seeds of its episodes, in order."""
+    if cfg.seeds_from:
+        wanted = [t.name for t in tasks] if cfg.tasks else list(suite.task_names)
+        plan = seeds_from_results(cfg.seeds_from, cfg.suite, wanted)
+        plan = {name: plan[name] for name in wanted}
+    else:
+        plan = {t.name: [cfg.seed + i for i in range(cfg.episodes)] for t in tasks}
+    low = min(min(v) for v in plan.values() if v)
+    if low < EVAL_SEED_BASE and not cfg.allow_demo_seeds:
+        raise ValueError(f"seed {low} overlaps the demo seeds [0, {EVAL_SEED_BASE}); evaluation "
+                         f"seeds start at {EVAL_SEED_BASE} (or pass --allow-demo-seeds)")
+    return plan
+
+
 def run_eval(cfg: EvalConfig) -> dict:
     suite, tasks = resolve_run(cfg.suite, cfg.setting, cfg.tasks, cfg.episodes)
-    if cfg.seed < EVAL_SEED_BASE and not cfg.allow_demo_seeds:
-        raise ValueError(f"--seed {cfg.seed} overlaps the demo seeds [0, {EVAL_SEED_BASE}); evaluation "
-                         f"seeds start at {EVAL_SEED_BASE} (or pass --allow-demo-seeds)")
+    if cfg.client not in ("exact", "openpi"):
+        raise ValueError(f"--client '{cfg.client}': expected 'exact' or 'openpi'")
     kind = policy_kind(cfg.policy)
+    if cfg.client == "openpi" and kind != "websocket":
+        raise ValueError("--client openpi drives a ws:// server; --policy is not a ws:// address")
+    plan = seed_plan(cfg, suite, tasks)
     if kind != "expert":  # check the policy once here, before any worker starts
-        pol, meta = load_policy(cfg.policy)
+        pol, meta = load_policy(cfg.policy, client=cfg.client)
         check_policy_matches(meta, suite, cfg.image_size)
         del pol
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     jobs, results = [], []
     for t in tasks:
-        for i in range(cfg.episodes):
-            seed = cfg.seed + i
+        for i, seed in enumerate(plan[t.name]):
             done = out / "episodes" / t.name / f"seed_{seed:07d}.json"
             if done.exists():
                 results.append(json.loads(done.read_text()))
@@ -241,7 +311,7 @@ def run_eval(cfg: EvalConfig) -> dict:
     bar.close()
     elapsed = time.time() - t0
     new_steps = sum(r["length"] for r in results[-len(jobs):]) if jobs else 0
-    summary = summarize(cfg, tasks, results)
+    summary = summarize(cfg, tasks, results, plan)
     summary["throughput"] = {"seconds": round(elapsed, 1), "new_episodes": len(jobs), "env_steps": new_steps,
                              "env_steps_per_s": round(new_steps / max(elapsed, 1e-9), 1),
                              "workers": cfg.workers}
@@ -257,32 +327,54 @@ def _report_one(row: dict, bar) -> dict:
     return row
 
 
-def summarize(cfg: EvalConfig, tasks, results: list[dict]) -> dict:
+def summarize(cfg: EvalConfig, tasks, results: list[dict], plan: dict[str, list[int]] | None = None) -> dict:
+    """Per-task success with its 95% Wilson interval and episode count; the mean over tasks (each
+    task weighted equally) and the pooled rate over every episode with its interval."""
+    plan = plan or {t.name: [cfg.seed + i for i in range(cfg.episodes)] for t in tasks}
     per_task = {}
     for t in tasks:
-        rows = [r for r in results if r["task"] == t.name]
+        wanted = set(plan[t.name])
+        rows = [r for r in results if r["task"] == t.name and r["seed"] in wanted]
         per_task[t.name] = {
-            "success": round(float(np.mean([r["success"] for r in rows])), 4) if rows else 0.0,
-            "episodes": len(rows),
+            **rate_summary(r["success"] for r in rows),
             "mean_length": round(float(np.mean([r["length"] for r in rows])), 1) if rows else 0.0,
             "errors": sum(1 for r in rows if r.get("error")),
         }
+    pooled = rate_summary(r["success"] for t in tasks for r in results
+                          if r["task"] == t.name and r["seed"] in set(plan[t.name]))
+    counts = sorted({len(v) for v in plan.values()})
+    all_seeds = [s for v in plan.values() for s in v]
     return {
         "mean_success": round(float(np.mean([v["success"] for v in per_task.values()])), 4),
+        "pooled": pooled,
         "tasks": per_task,
-        "suite": cfg.suite, "setting": cfg.setting, "policy": cfg.policy,
-        "seeds": [cfg.seed, cfg.seed + cfg.episodes - 1], "episodes_per_task": cfg.episodes,
+        "suite": cfg.suite, "setting": cfg.setting, "policy": cfg.policy, "client": cfg.client,
+        "seeds": [min(all_seeds), max(all_seeds)],
+        "task_seeds": plan,
+        "seeds_from": cfg.seeds_from,
+        "episodes_per_task": counts[0] if len(counts) == 1 else counts,
         "image_size": cfg.image_size, "replan_steps": cfg.replan_steps,
         "videos": sorted(r["video"] for r in results if r.get("video")),
     }
 
 
 def markdown_table(summary: dict) -> str:
+    """Every row names its episode count; rates carry their 95% Wilson interval."""
     lines = [f"### {summary['suite']} / {summary['setting']} — policy `{summary['policy']}`", "",
-             "| task | success | episodes | mean length |", "|---|---:|---:|---:|"]
+             "| task | success | 95% CI (Wilson) | successes / episodes | mean length |",
+             "|---|---:|---:|---:|---:|"]
     for name, v in summary["tasks"].items():
-        lines.append(f"| {name} | {v['success']:.2f} | {v['episodes']} | {v['mean_length']:.0f} |")
-    lines.append(f"| **mean** | **{summary['mean_success']:.2f}** | | |")
+        lo, hi = v["ci95"]
+        lines.append(f"| {name} | {v['success']:.2f} | [{lo:.2f}, {hi:.2f}] | {v['successes']}/{v['episodes']} "
+                     f"| {v['mean_length']:.0f} |")
+    p = summary["pooled"]
+    lo, hi = p["ci95"]
+    lines.append(f"| **mean over tasks** | **{summary['mean_success']:.2f}** | | | |")
+    lines.append(f"| all episodes pooled | {p['success']:.2f} | [{lo:.2f}, {hi:.2f}] | "
+                 f"{p['successes']}/{p['episodes']} | |")
+    seeds = summary["seeds"]
+    src = f", seeds from `{summary['seeds_from']}`" if summary.get("seeds_from") else ""
+    lines += ["", f"Seeds {seeds[0]}-{seeds[1]}{src}; client `{summary.get('client', 'exact')}`."]
     return "\n".join(lines) + "\n"
 
 
@@ -295,14 +387,16 @@ def write_reports(out: Path, summary: dict) -> None:
     import matplotlib.pyplot as plt
 
     names = list(summary["tasks"])
-    vals = [summary["tasks"][n]["success"] for n in names]
+    vals = np.array([summary["tasks"][n]["success"] for n in names])
+    ci = np.array([summary["tasks"][n]["ci95"] for n in names]).reshape(-1, 2)
     fig, ax = plt.subplots(figsize=(max(4, 0.7 * len(names) + 1.5), 3.2))
-    ax.bar(range(len(names)), vals, color="#4c72b0")
+    ax.bar(range(len(names)), vals, color="#4c72b0",
+           yerr=np.stack([vals - ci[:, 0], ci[:, 1] - vals]).clip(0), capsize=3)
     ax.set_xticks(range(len(names)), names, rotation=40, ha="right", fontsize=8)
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("success")
-    ax.set_title(f"{summary['suite']}/{summary['setting']}: mean {summary['mean_success']:.2f} "
-                 f"({summary['policy']})", fontsize=9)
+    ax.set_title(f"{summary['suite']}/{summary['setting']}: mean {summary['mean_success']:.2f}, "
+                 f"{summary['pooled']['episodes']} episodes, 95% Wilson bars ({summary['policy']})", fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "success.png", dpi=110)
     plt.close(fig)
