@@ -5,9 +5,10 @@ import pytest
 import torch
 
 from futureduet.data.normalization import Normalizer
+from futureduet.policy import Policy
 from futureduet.policy.preprocessing import preprocess_images
-from futureduet.policy.spec import fake_policy_observation
-from futureduet.serving.validation import ObservationError
+from futureduet.policy.spec import MAX_PROMPT_CHARS, fake_policy_observation
+from futureduet.serving.validation import NonFiniteActionsError, ObservationError
 
 
 def test_metadata_describes_inputs_and_actions(tiny_policy):
@@ -61,15 +62,17 @@ def test_history_holds_last_frames_oldest_first(tiny_policy):
     policy = tiny_policy.new_session()
     cfg = policy.config
     frames = []
-    for s in range(cfg.wrist.history + 2):
+    n = (cfg.wrist.history - 1) * cfg.wrist.history_stride + 3  # past the first full history
+    for s in range(n):
         obs = fake_policy_observation(cfg, seed=10 + s)
         frames.append(preprocess_images(obs["observation/wrist_image"], cfg.wrist.image_size))
         policy.observe(obs)
         stack = policy._history.wrist_stack()  # (V, T, 3, h, w)
         assert stack.shape == (1, cfg.wrist.history, 3, *cfg.wrist.image_size)
-        want = [frames[max(0, len(frames) - cfg.wrist.history + k)] for k in range(cfg.wrist.history)]
+        stride, newest = cfg.wrist.history_stride, len(frames) - 1  # every stride-th step back
+        want = [frames[max(0, newest - (cfg.wrist.history - 1 - k) * stride)] for k in range(cfg.wrist.history)]
         torch.testing.assert_close(stack[0], torch.stack(want))
-    assert policy.episode_steps == cfg.wrist.history + 2
+    assert policy.episode_steps == n
     policy.reset()
     assert policy.episode_steps == 0
 
@@ -130,3 +133,45 @@ def test_control_keys_work_in_process_too(tiny_policy):
     assert policy.episode_steps == 2
     policy.infer({**obs, "control/reset": True})
     assert policy.episode_steps == 1
+
+
+def test_state_whose_normalised_value_overflows_is_refused_and_not_recorded(tiny_policy):
+    policy = tiny_policy.new_session()
+    obs = fake_policy_observation(policy.config)
+    obs["observation/state"] = np.array([3e38, 0.6, 0.2, 0.5], np.float32)  # finite; / std 0.5 is inf
+    with pytest.raises(ObservationError, match=r"observation/state: normalised value is not finite at index \[0\]"):
+        policy.infer(obs)
+    assert policy.episode_steps == 0
+
+
+def test_non_finite_chunk_is_never_returned(tiny_policy):
+    # A finite, normalisable state far outside the data overflows inside the model (all-NaN chunk).
+    policy = tiny_policy.new_session()
+    obs = fake_policy_observation(policy.config)
+    obs["observation/state"] = np.array([1e25, 0.6, 0.2, 0.5], np.float32)
+    with pytest.raises(NonFiniteActionsError, match="non-finite action"):
+        policy.infer(obs)
+    assert np.isfinite(policy.infer(fake_policy_observation(policy.config))["actions"]).all()
+
+
+def test_prompt_longer_than_the_limit_is_refused(tiny_policy):
+    policy = tiny_policy.new_session()
+    limit = policy.input_spec["prompt"]["max_chars"]
+    assert limit == MAX_PROMPT_CHARS
+    obs = fake_policy_observation(policy.config, prompt="x" * limit)
+    assert policy.infer(obs)["actions"].shape == (policy.config.horizon, policy.config.action_dim)
+    with pytest.raises(ObservationError, match=f"prompt: {limit + 1} characters; the limit is {limit}"):
+        policy.infer({**obs, "prompt": "x" * (limit + 1)})
+
+
+def test_any_image_size_refuses_empty_images(tiny_policy, text_encoder):
+    cfg = tiny_policy.config
+    policy = Policy.from_model(tiny_policy.model, cfg, tiny_policy._s.normalizer.to_dict(),
+                               text_encoder=text_encoder, device="cpu", any_image_size=True, max_prompt_chars=50)
+    assert policy.input_spec["prompt"]["max_chars"] == 50
+    obs = fake_policy_observation(cfg)
+    obs["observation/image"] = np.zeros((40, 90, 3), np.uint8)  # any size >= 1 is resized
+    assert policy.infer(obs)["actions"].shape == (cfg.horizon, cfg.action_dim)
+    for shape in [(0, 0, 3), (0, 64, 3), (64, 0, 3)]:
+        with pytest.raises(ObservationError, match=r"observation/image: expected shape \[>=1, >=1, 3\]"):
+            policy.infer({**obs, "observation/image": np.zeros(shape, np.uint8)})

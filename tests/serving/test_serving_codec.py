@@ -7,7 +7,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from openpi_client import msgpack_numpy as openpi_codec
 
-from futureduet.serving.codec import DecodeError, EncodeError, packb, unpackb
+from futureduet.serving.codec import (
+    OBSERVATION_LIMITS,
+    DecodeError,
+    DecodeLimits,
+    EncodeError,
+    packb,
+    scan,
+    unpackb,
+)
 
 
 def _sample():
@@ -50,6 +58,9 @@ def test_string_keyed_arrays_are_accepted():
         ({"__ndarray__": True, "data": b"", "dtype": "<f4", "shape": [-1]}, "non-negative"),
         ({"__ndarray__": True, "data": "text", "dtype": "<f4", "shape": [1]}, "raw bytes"),
         ({"__npgeneric__": True, "data": "x", "dtype": "<f4"}, "does not fit"),
+        # Python ints: the byte count of a huge declared shape is exact, never a wrapped negative.
+        ({"__ndarray__": True, "data": b"", "dtype": "<f4", "shape": [2**62, 2**62]},
+         f"needs {2**124 * 4} bytes"),
     ],
 )
 def test_malformed_arrays_are_decode_errors(bad, message):
@@ -81,3 +92,38 @@ def test_random_bytes_decode_or_raise_decode_error(data):
         unpackb(data)
     except DecodeError:
         pass
+
+
+N_AMPLIFY = 1_000_000  # the probe's frame shape: one array header, then N one-byte empty maps
+
+
+@pytest.mark.parametrize(
+    "frame, message",
+    [
+        (b"\xdd" + N_AMPLIFY.to_bytes(4, "big") + b"\x80" * N_AMPLIFY, "list of 1000000 entries"),
+        (b"\xdf" + N_AMPLIFY.to_bytes(4, "big") + b"\x01\x80" * N_AMPLIFY, "map of 1000000 entries"),
+        (msgpack.packb([[{}] * 200] * 200), "more than 4096 values"),  # narrow but many
+        (msgpack.packb([[[[[[[[[1]]]]]]]]]), "deeper than 8 levels"),
+        (msgpack.packb({"prompt": "x" * (2**20 + 1)}), "string of 1048577 bytes"),
+        (b"\xd4\x01\x00", "extension types are not allowed"),
+    ],
+)
+def test_amplifying_structures_are_refused_before_they_are_built(frame, message):
+    with pytest.raises(DecodeError, match=message):
+        unpackb(frame, limits=OBSERVATION_LIMITS)
+
+
+def test_observation_limits_fit_real_observations_and_metadata_fits_the_default(tiny_policy):
+    from futureduet.policy.spec import fake_policy_observation
+
+    obs = fake_policy_observation(tiny_policy.config)
+    assert set(unpackb(packb(obs), limits=OBSERVATION_LIMITS)) == set(obs)
+    assert unpackb(packb(tiny_policy.metadata))["input_spec"] == tiny_policy.metadata["input_spec"]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.recursive(st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1) | st.floats() | st.text(max_size=8)
+                    | st.binary(max_size=8), lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=3), c,
+                                                                                               max_size=4)))
+def test_scan_accepts_every_well_formed_frame_within_limits(value):
+    scan(msgpack.packb(value, use_bin_type=True), DecodeLimits())

@@ -158,3 +158,100 @@ def test_internal_error_sends_text_without_traceback_then_closes(tiny_policy):
             assert e.value.rcvd.code == 1011
         assert healthz(srv.url) == 200
         assert RemotePolicy(srv.url).infer(obs)["actions"].shape == (16, 4)
+
+
+def test_non_finite_actions_are_an_error_frame_counted_by_the_server(server, tiny_policy):
+    obs = fake_policy_observation(tiny_policy.config)
+    before = server.server.stats["nonfinite_actions"]
+    with connect(server.url, open_timeout=10) as ws:
+        ws.recv()
+        ws.send(packb({**obs, "observation/state": np.array([1e25, 0.6, 0.2, 0.5], np.float32)}))
+        reply = ws.recv(timeout=60)
+        assert isinstance(reply, str) and reply.startswith("error: ") and "non-finite action" in reply
+        ws.send(packb(obs))  # the connection stays usable
+        assert np.isfinite(unpackb(ws.recv(timeout=60))["actions"]).all()
+    assert server.server.stats["nonfinite_actions"] == before + 1
+
+
+class _NaNSession(_Exploding):
+    def infer(self, obs):
+        return {"actions": np.full((16, 4), np.nan, np.float32)}
+
+
+def test_the_server_never_sends_non_finite_numbers_whatever_the_session(tiny_policy):
+    factory = lambda: _NaNSession(tiny_policy.new_session())
+    with ServerThread(PolicyServer(factory, tiny_policy.metadata, ServerConfig(port=0))) as srv:
+        with connect(srv.url, open_timeout=10) as ws:
+            ws.recv()
+            ws.send(packb(fake_policy_observation(tiny_policy.config)))
+            assert "non-finite" in ws.recv(timeout=60)
+        assert srv.server.stats["nonfinite_actions"] == 1
+
+
+def test_amplification_frame_gets_an_error_frame_and_server_stays_responsive(server, tiny_policy):
+    n = 2**20 - 5  # just under the fixture's 1 MiB limit: a million empty maps
+    with connect(server.url, open_timeout=10, max_size=None) as ws:
+        ws.recv()
+        ws.send(b"\xdd" + n.to_bytes(4, "big") + b"\x80" * n)
+        reply = ws.recv(timeout=10)
+        assert isinstance(reply, str) and "limit 256" in reply
+        assert healthz(server.url) == 200
+
+
+def test_idle_connections_free_their_slots_and_503_says_when(tiny_policy):
+    cfg = ServerConfig(port=0, max_clients=2, idle_timeout_s=1.5)
+    with ServerThread(PolicyServer(tiny_policy.new_session, tiny_policy.metadata, cfg)) as srv:
+        idle = [connect(srv.url, open_timeout=10) for _ in range(2)]
+        for ws in idle:
+            ws.recv()  # metadata; then silence
+        with pytest.raises(InvalidStatus) as e:
+            connect(srv.url, open_timeout=10)
+        response = e.value.response
+        assert response.status_code == 503
+        assert b"2 of 2" in response.body and b"frees within" in response.body
+        assert 1 <= int(response.headers["Retry-After"]) <= 2
+        for ws in idle:  # closed by the server once idle for 1.5 s
+            with pytest.raises(ConnectionClosed) as closed:
+                ws.recv(timeout=10)
+            assert closed.value.rcvd.code == 1000 and "idle" in closed.value.rcvd.reason
+        with RemotePolicy(srv.url) as remote:
+            assert remote.infer(fake_policy_observation(tiny_policy.config))["actions"].shape == (16, 4)
+        assert srv.server.stats["idle_closed"] == 2
+
+
+def test_half_sent_frame_does_not_hold_a_slot(tiny_policy):
+    cfg = ServerConfig(port=0, max_clients=1, idle_timeout_s=1.0)
+    with ServerThread(PolicyServer(tiny_policy.new_session, tiny_policy.metadata, cfg)) as srv:
+        ws = connect(srv.url, open_timeout=10)
+        ws.recv()
+        ws.socket.sendall(b"\x82\xfe\x10\x00")  # a binary frame header announcing 4 KiB, then nothing
+        with pytest.raises(ConnectionClosed):
+            ws.recv(timeout=10)
+        with RemotePolicy(srv.url) as remote:
+            assert remote.metadata["config_name"] == "tiny"
+
+
+def test_metadata_and_errors_carry_no_server_paths(tiny_policy, tmp_path):
+    class _PathError(_Exploding):
+        def infer(self, obs):
+            raise FileNotFoundError(f"no such file: {tmp_path}/weights/model.safetensors")
+
+    factory = lambda: _PathError(tiny_policy.new_session())
+    assert tiny_policy.metadata["checkpoint"].startswith("/")  # the in-process policy keeps it
+    srv = ServerThread(PolicyServer(factory, tiny_policy.metadata, ServerConfig(port=0)))
+    with srv, connect(srv.url, open_timeout=10) as ws:
+        md = unpackb(ws.recv())
+        assert "/" not in md["checkpoint"] and md["checkpoint"]
+        ws.send(packb(fake_policy_observation(tiny_policy.config)))
+        text = ws.recv(timeout=60)
+        assert "FileNotFoundError" in text and "<path>" in text and str(tmp_path) not in text
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("max_message_bytes", 0), ("max_clients", 0), ("infer_workers", 0), ("api_key", ""),
+     ("idle_timeout_s", 0.0), ("handshake_timeout_s", float("nan")), ("port", 70000)],
+)
+def test_server_config_refuses_settings_that_cannot_work(tiny_policy, field, value):
+    with pytest.raises(ValueError, match=field):
+        PolicyServer(tiny_policy.new_session, tiny_policy.metadata, ServerConfig(**{"port": 0, field: value}))

@@ -13,6 +13,9 @@ What `infer` does, in the training pipeline's conventions (docs/interfaces.md):
 3. normalises the state with the checkpoint's `norm_stats.json`, looks the prompt up in the
    prompt cache, and calls `model.sample_actions(obs, num_steps=cfg.num_inference_steps)`;
 4. un-normalises the chunk.
+A state whose normalised value is not finite is refused (`ObservationError` naming the key), and a
+chunk that comes out non-finite (inputs far outside anything the model has seen overflow inside
+it) raises `NonFiniteActionsError` instead of being returned: no caller ever receives NaN/inf.
 `observe(obs)` does steps 1-2 only (a frame executed between re-plans). A new prompt starts a new
 episode automatically (clients that never call reset, e.g. plain openpi clients, switch tasks that
 way); otherwise call `reset()`.
@@ -37,10 +40,11 @@ import numpy as np
 import torch
 
 from futureduet.configs import FutureDuetConfig
-from futureduet.policy.history import EpisodeHistory
+from futureduet.policy.history import EpisodeHistory, history_contract
 from futureduet.policy.preprocessing import preprocess_images
 from futureduet.policy.spec import (
     MAIN_IMAGE_KEY,
+    MAX_PROMPT_CHARS,
     PROMPT_KEY,
     STATE_KEY,
     build_input_spec,
@@ -48,7 +52,7 @@ from futureduet.policy.spec import (
     wrist_policy_keys,
 )
 from futureduet.policy.text import PromptCache, default_encoder_factory
-from futureduet.serving.validation import validate_observation
+from futureduet.serving.validation import NonFiniteActionsError, ObservationError, validate_observation
 
 log = logging.getLogger("futureduet.policy")
 
@@ -76,7 +80,12 @@ class Policy:
         cfg = shared.cfg
         self._wrist_keys = wrist_policy_keys(num_wrist_inputs(cfg))
         stride = int(getattr(cfg.wrist, "history_stride", 1))
-        self._history = EpisodeHistory(len(self._wrist_keys), cfg.wrist.history, stride)
+        norm = shared.normalizer
+        state_fn = (lambda s: norm.normalize("state", np.asarray(s, np.float32))) if (
+            norm is not None and "state" in norm) else None
+        # query_gap: a query-only client executes the published replan_steps per query (history.py).
+        self._history = EpisodeHistory(len(self._wrist_keys), cfg.wrist.history, stride,
+                                       query_gap=int(cfg.replan_steps), state_fn=state_fn)
         self._seed = seed
         self._generator = torch.Generator(device="cpu").manual_seed(seed)
 
@@ -94,6 +103,7 @@ class Policy:
         num_steps: int | None = None,
         seed: int = 0,
         extra_metadata: dict | None = None,
+        max_prompt_chars: int = MAX_PROMPT_CHARS,
     ) -> Policy:
         device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         model = model.to(device).eval()
@@ -113,7 +123,7 @@ class Policy:
             (lambda: text_encoder) if text_encoder is not None else default_encoder_factory(cfg)
         )
         prompts = PromptCache(factory, cfg.text_len, cfg.video.text_dim, device)
-        spec = build_input_spec(cfg, any_image_size=any_image_size)
+        spec = build_input_spec(cfg, any_image_size=any_image_size, max_prompt_chars=max_prompt_chars)
         steps = int(num_steps or cfg.num_inference_steps)
         metadata = {
             "model": "futureduet",
@@ -134,14 +144,16 @@ class Policy:
             "normalized": norm_stats is not None,
             "protocol": "openpi-websocket msgpack-numpy",
             "extensions": ["control/reset", "control/observe_only"],
+            "history_contract": history_contract(cfg),
             **(extra_metadata or {}),
         }
         shared = _Shared(cfg, model, normalizer, prompts, device, spec, metadata, steps, threading.Lock())
         return cls(shared, seed=seed)
 
     @classmethod
-    def from_pretrained(cls, checkpoint_dir: str | Path, **kwargs) -> Policy:
-        """Load a checkpoint written by `FutureDuet.save_pretrained` (deployed or not)."""
+    def from_pretrained(cls, checkpoint_dir: str | Path, *, verify: bool = True, **kwargs) -> Policy:
+        """Load a checkpoint written by `FutureDuet.save_pretrained` (deployed or not); `verify=False`
+        skips the weight files' sha256 check (see models/checkpoint.py)."""
         from futureduet.models.futureduet import FutureDuet
 
         path = Path(checkpoint_dir)
@@ -149,7 +161,7 @@ class Policy:
             if not (path / name).is_file():
                 raise FileNotFoundError(f"{path} is not a FutureDuet checkpoint: {name} is missing")
         meta = json.loads((path / "meta.json").read_text()) if (path / "meta.json").is_file() else {}
-        model = FutureDuet.from_pretrained(path)
+        model = FutureDuet.from_pretrained(path, verify=verify)
         cfg = getattr(model, "cfg", None)
         if not isinstance(cfg, FutureDuetConfig):
             cfg = FutureDuetConfig.from_dict(json.loads((path / "config.json").read_text()))
@@ -191,6 +203,15 @@ class Policy:
 
     # ------------------------------------------------------------------ episode API
     def reset(self) -> None:
+        self._history.client_used_extension()  # the client says when episodes start
+        self._new_episode()
+
+    def expect_query_only(self) -> None:
+        """Until it resets or observes, treat this session's client as openpi's examples drive
+        a server: one frame per `replan_steps` executed actions, never a reset (history.py)."""
+        self._history.expect_query_only()
+
+    def _new_episode(self) -> None:
         self._history.reset()
         self._generator.manual_seed(self._seed)
 
@@ -198,6 +219,7 @@ class Policy:
         """Record one step's observation without planning."""
         obs = validate_observation(obs, self._observe_spec(obs))
         obs.pop("control/observe_only", None)
+        self._history.client_used_extension()
         self._record(obs)
 
     def infer(self, obs: dict) -> dict:
@@ -212,14 +234,21 @@ class Policy:
         actions = actions[0].float().cpu().numpy()  # (H, A), normalised
         if self._s.normalizer is not None and "action" in self._s.normalizer:
             actions = self._s.normalizer.unnormalize("action", actions)
-        return {"actions": np.asarray(actions, dtype=np.float32)}
+        actions = np.asarray(actions, dtype=np.float32)
+        if not np.isfinite(actions).all():
+            raise NonFiniteActionsError(
+                f"the model produced {int((~np.isfinite(actions)).sum())} non-finite action value(s) for this "
+                "observation (inputs far outside the training range?); no actions were returned"
+            )
+        return {"actions": actions}
 
     def prepare(self, obs: dict) -> dict[str, torch.Tensor]:
         """Validate and record one observation; return the model's input tensors for it (what
         `infer` samples from). For diagnostics that run the model themselves."""
         obs = validate_observation(obs, self._s.input_spec)
-        self._record(obs)
-        return self._model_inputs(obs)
+        state = self._normalised_state(obs)  # before _record: a refused observation leaves no trace
+        self._record(obs, query=True)
+        return self._model_inputs(obs, state)
 
     @property
     def model(self) -> torch.nn.Module:
@@ -232,25 +261,38 @@ class Policy:
             return self._s.input_spec
         return {k: v for k, v in self._s.input_spec.items() if k != PROMPT_KEY}
 
-    def _record(self, obs: dict) -> None:
+    def _record(self, obs: dict, query: bool = False) -> None:
         prompt = obs.get(PROMPT_KEY)
         if prompt is not None and self._history.prompt is not None and prompt != self._history.prompt:
             log.info("new prompt: starting a new episode")
-            self.reset()
+            self._new_episode()
         if obs.pop("control/reset", False):
             self.reset()
+        elif query and self._history.starts_new_episode(obs.get(STATE_KEY)):
+            log.info("state back at a start pose: starting a new episode")
+            self._new_episode()
         cfg = self._s.cfg
         main = preprocess_images(obs[MAIN_IMAGE_KEY], cfg.main_image_size)
         wrist = [preprocess_images(obs[k], cfg.wrist.image_size) for k in self._wrist_keys]
-        self._history.push(main, wrist)
+        self._history.push(main, wrist, query=query, state=obs.get(STATE_KEY))
         if prompt is not None:
             self._history.prompt = prompt
 
-    def _model_inputs(self, obs: dict) -> dict[str, torch.Tensor]:
-        s, cfg = self._s, self._s.cfg
+    def _normalised_state(self, obs: dict) -> np.ndarray:
+        s = self._s
         state = np.asarray(obs[STATE_KEY], dtype=np.float32)
         if s.normalizer is not None and "state" in s.normalizer:
-            state = np.asarray(s.normalizer.normalize("state", state), dtype=np.float32)
+            with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported just below
+                state = np.asarray(s.normalizer.normalize("state", state), dtype=np.float32)
+        if not np.isfinite(state).all():
+            bad = np.flatnonzero(~np.isfinite(state)).tolist()
+            raise ObservationError(
+                STATE_KEY, f"normalised value is not finite at index {bad[:5]} (out of range for norm_stats.json)"
+            )
+        return state
+
+    def _model_inputs(self, obs: dict, state: np.ndarray) -> dict[str, torch.Tensor]:
+        s, cfg = self._s, self._s.cfg
         embeds, mask = s.prompts.get(obs[PROMPT_KEY])
         out = {
             "main_images": self._history.main[None].to(s.device),  # (1, 3, H, W)

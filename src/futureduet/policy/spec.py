@@ -14,7 +14,9 @@ openpi-style policy keys of docs/interfaces.md:
 The input spec (`metadata["input_spec"]`) lists every key with its shape and dtype; by default
 images must arrive at the config's sizes (clients resize: the LIBERO client reads the spec).
 With `any_image_size=True` image height/width are `None` (any size; the policy resizes with the
-shared preprocessing rule).
+shared preprocessing rule). The prompt entry carries `max_chars` (default `MAX_PROMPT_CHARS`):
+longer prompts are refused at validation, since encoding cost grows with length and every distinct
+prompt stays in the prompt cache.
 """
 
 from __future__ import annotations
@@ -26,6 +28,9 @@ from futureduet.configs import FutureDuetConfig
 MAIN_IMAGE_KEY = "observation/image"
 STATE_KEY = "observation/state"
 PROMPT_KEY = "prompt"
+# Far above any task instruction (LIBERO's and RoboTwin's are < 300 characters) and above what the
+# text encoders read anyway (they truncate to `text_len` tokens).
+MAX_PROMPT_CHARS = 2000
 
 
 def wrist_policy_keys(num_views: int) -> list[str]:
@@ -51,7 +56,9 @@ def camera_key_map(cfg: FutureDuetConfig) -> dict[str, str]:
     return out
 
 
-def build_input_spec(cfg: FutureDuetConfig, *, any_image_size: bool = False) -> dict[str, dict[str, Any]]:
+def build_input_spec(
+    cfg: FutureDuetConfig, *, any_image_size: bool = False, max_prompt_chars: int = MAX_PROMPT_CHARS
+) -> dict[str, dict[str, Any]]:
     def image(size) -> dict[str, Any]:
         h, w = (None, None) if any_image_size else (int(size[0]), int(size[1]))
         return {"shape": [h, w, 3], "dtype": "uint8"}
@@ -60,7 +67,7 @@ def build_input_spec(cfg: FutureDuetConfig, *, any_image_size: bool = False) -> 
     for key in wrist_policy_keys(num_wrist_inputs(cfg)):
         spec[key] = image(cfg.wrist.image_size)
     spec[STATE_KEY] = {"shape": [int(cfg.state_dim)], "dtype": "float32"}
-    spec[PROMPT_KEY] = {"shape": [], "dtype": "str"}
+    spec[PROMPT_KEY] = {"shape": [], "dtype": "str", "max_chars": int(max_prompt_chars)}
     return spec
 
 

@@ -12,10 +12,18 @@ Safety: nothing is ever unpickled. Object, void (structured) and complex dtypes 
 directions, as are byte counts that do not match the declared shape, non-integer shapes and
 absurd dimension counts. Every failure on decode is a `DecodeError` with a plain message, which the
 server turns into an error frame.
+
+Amplification: msgpack spends one byte on an empty map or list, which Python turns into a ~60-200
+byte object, so a few MB of frame could cost GBs and seconds. Before msgpack builds anything,
+`scan` walks the frame's headers (O(1) per object: string and binary bodies are skipped) and
+refuses more objects, deeper nesting, wider containers or longer strings than `DecodeLimits`
+allow; msgpack's own `max_*_len` limits are set to the same bounds as a second line.
 """
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from typing import Any
 
 import msgpack
@@ -28,6 +36,23 @@ _MAX_NDIM = 8
 
 class DecodeError(ValueError):
     """A frame that is not valid msgpack-numpy; the message says what was wrong."""
+
+
+@dataclass(frozen=True)
+class DecodeLimits:
+    """Bounds on the structure of one frame (checked before any Python object is built).
+
+    The default fits server metadata (a nested dict of configs, a few hundred objects); the server
+    decodes observations with `OBSERVATION_LIMITS`, which is far above what any observation needs
+    (a dozen keys, each array a 4-entry map with a shape list of at most 8 entries)."""
+
+    max_objects: int = 100_000  # every value, key and container counts one
+    max_depth: int = 32
+    max_container_len: int = 10_000  # entries of one list, or pairs of one map
+    max_str_bytes: int = 1 << 20  # one UTF-8 string (binary bodies are bounded by the frame size)
+
+
+OBSERVATION_LIMITS = DecodeLimits(max_objects=4096, max_depth=8, max_container_len=256, max_str_bytes=1 << 20)
 
 
 class EncodeError(ValueError):
@@ -102,7 +127,7 @@ def _object_hook(d: dict) -> Any:
             raise DecodeError("array 'data' must be raw bytes")
         dt = _dtype(_get(d, "dtype"))
         shape = _shape(_get(d, "shape"))
-        expected = int(np.prod(shape, dtype=np.int64)) * dt.itemsize
+        expected = math.prod(shape) * dt.itemsize  # Python ints: a huge declared shape cannot wrap
         if expected != len(data):
             raise DecodeError(
                 f"array of shape {list(shape)} and dtype {dt.str} needs {expected} bytes, got {len(data)}"
@@ -118,18 +143,25 @@ def _object_hook(d: dict) -> Any:
     return d
 
 
-def unpackb(data: bytes, *, max_depth: int = 16) -> Any:
-    """Decode one frame. Raises `DecodeError` on anything malformed (never another exception)."""
+def unpackb(data: bytes, *, limits: DecodeLimits = DecodeLimits()) -> Any:
+    """Decode one frame. Raises `DecodeError` on anything malformed or beyond `limits` (never another
+    exception)."""
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise DecodeError(f"expected a binary frame, got {type(data).__name__}")
+    scan(data, limits)
+    n = limits.max_container_len
     try:
-        out = msgpack.unpackb(
+        return msgpack.unpackb(
             data,
             object_hook=_object_hook,
             raw=False,
             strict_map_key=False,
             use_list=True,
             max_ext_len=0,
+            max_str_len=limits.max_str_bytes,
+            max_bin_len=len(data),
+            max_array_len=n,
+            max_map_len=n,
         )
     except DecodeError:
         raise
@@ -139,17 +171,85 @@ def unpackb(data: bytes, *, max_depth: int = 16) -> Any:
         raise DecodeError(f"not a valid msgpack frame ({type(e).__name__})") from None
     except Exception as e:  # noqa: BLE001 - msgpack may raise odd errors on adversarial input
         raise DecodeError(f"not a valid msgpack frame ({type(e).__name__})") from None
-    _check_depth(out, max_depth)
-    return out
 
 
-def _check_depth(obj: Any, max_depth: int) -> None:
-    stack = [(obj, 0)]
-    while stack:
-        item, depth = stack.pop()
-        if depth > max_depth:
-            raise DecodeError(f"frame nests deeper than {max_depth} levels")
-        if isinstance(item, dict):
-            stack.extend((v, depth + 1) for v in item.values())
-        elif isinstance(item, list):
-            stack.extend((v, depth + 1) for v in item)
+# ----------------------------------------------------------------------------- structure scan
+# Header byte -> (kind, size of the length field or of the fixed-size value). Kinds: "v" a scalar
+# of that many bytes after the header, "s"/"b" a str/bin whose length field has that many bytes,
+# "a"/"m" an array/map whose count field has that many bytes, "x" an extension (refused).
+_HEADERS: dict[int, tuple[str, int]] = {
+    0xC0: ("v", 0), 0xC2: ("v", 0), 0xC3: ("v", 0),
+    0xC4: ("b", 1), 0xC5: ("b", 2), 0xC6: ("b", 4),
+    0xC7: ("x", 0), 0xC8: ("x", 0), 0xC9: ("x", 0),
+    0xCA: ("v", 4), 0xCB: ("v", 8),
+    0xCC: ("v", 1), 0xCD: ("v", 2), 0xCE: ("v", 4), 0xCF: ("v", 8),
+    0xD0: ("v", 1), 0xD1: ("v", 2), 0xD2: ("v", 4), 0xD3: ("v", 8),
+    0xD4: ("x", 0), 0xD5: ("x", 0), 0xD6: ("x", 0), 0xD7: ("x", 0), 0xD8: ("x", 0),
+    0xD9: ("s", 1), 0xDA: ("s", 2), 0xDB: ("s", 4),
+    0xDC: ("a", 2), 0xDD: ("a", 4), 0xDE: ("m", 2), 0xDF: ("m", 4),
+}
+
+
+def scan(data: bytes | bytearray | memoryview, limits: DecodeLimits) -> None:
+    """Check the frame's structure against `limits` without building it; `DecodeError` if not."""
+    buf = memoryview(data).cast("B") if isinstance(data, memoryview) else data
+    end = len(buf)
+    pos = 0
+    objects = 0
+    pending = [1]  # values still to read at each open nesting level; the frame is one value
+
+    def _truncated() -> DecodeError:
+        return DecodeError("not a valid msgpack frame (truncated)")
+
+    while pending:
+        if pending[-1] == 0:
+            pending.pop()
+            continue
+        pending[-1] -= 1
+        objects += 1
+        if objects > limits.max_objects:
+            raise DecodeError(f"frame holds more than {limits.max_objects} values")
+        if pos >= end:
+            raise _truncated()
+        b = buf[pos]
+        pos += 1
+        if b <= 0x7F or b >= 0xE0:  # positive / negative fixint
+            continue
+        if b <= 0x8F:
+            kind, count = "m", b & 0x0F
+        elif b <= 0x9F:
+            kind, count = "a", b & 0x0F
+        elif b <= 0xBF:
+            kind, count = "s", b & 0x1F
+        else:
+            entry = _HEADERS.get(b)
+            if entry is None:  # 0xC1 is never used
+                raise DecodeError(f"not a valid msgpack frame (reserved byte 0x{b:02x})")
+            kind, width = entry
+            if kind == "x":
+                raise DecodeError("msgpack extension types are not allowed")
+            if kind == "v":
+                pos += width
+                if pos > end:
+                    raise _truncated()
+                continue
+            if pos + width > end:
+                raise _truncated()
+            count = int.from_bytes(buf[pos : pos + width], "big")
+            pos += width
+        if kind in ("s", "b"):
+            if kind == "s" and count > limits.max_str_bytes:
+                raise DecodeError(f"frame holds a string of {count} bytes (limit {limits.max_str_bytes})")
+            pos += count
+            if pos > end:
+                raise _truncated()
+            continue
+        if count > limits.max_container_len:
+            what = "map" if kind == "m" else "list"
+            raise DecodeError(f"frame holds a {what} of {count} entries (limit {limits.max_container_len})")
+        if count:
+            if len(pending) > limits.max_depth:  # pending[0] is the frame itself, not a container
+                raise DecodeError(f"frame nests deeper than {limits.max_depth} levels")
+            pending.append(2 * count if kind == "m" else count)
+    if pos != end:
+        raise DecodeError("frame holds more than one msgpack object")

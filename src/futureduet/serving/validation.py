@@ -10,11 +10,12 @@ Rules (the same for every client):
 - every spec key must be present; extra keys are ignored, except the `control/*` keys, which
   must be booleans;
 - arrays must be numpy arrays of exactly the spec's shape; a `null` (None) entry in a spec shape
-  accepts any size on that axis;
+  accepts any size >= 1 on that axis (an empty image has nothing to resize);
 - `uint8` arrays must be uint8 (float images are a classic bug: [0, 1] vs [0, 255]); `float32`
   arrays accept any floating dtype (a float64 state from a simulator is cast) but never ints,
   bools or strings; floating values must be finite;
-- `str` entries accept a Python str (or a numpy str scalar / 0-d str array).
+- `str` entries accept a Python str (or a numpy str scalar / 0-d str array) of at most the
+  entry's `max_chars` characters when the spec sets it (text encoding cost grows with length).
 A failure raises `ObservationError` naming the key with the expected and received shape/dtype;
 the server sends that message as an error frame and keeps serving.
 """
@@ -37,6 +38,11 @@ class ObservationError(ValueError):
     def __init__(self, key: str, message: str):
         self.key = key
         super().__init__(f"{key}: {message}")
+
+
+class NonFiniteActionsError(ValueError):
+    """A policy produced NaN/inf actions; it raises this instead of returning them (the server
+    answers an error frame, counts it and keeps the connection)."""
 
 
 @dataclass(frozen=True)
@@ -63,14 +69,14 @@ def _describe(value: Any) -> _Received:
 
 
 def _fmt_expected(entry: Mapping[str, Any]) -> str:
-    shape = ["any" if s is None else int(s) for s in entry.get("shape", [])]
-    return f"shape {shape} dtype {entry['dtype']}"
+    shape = ", ".join(">=1" if s is None else str(int(s)) for s in entry.get("shape", []))
+    return f"shape [{shape}] dtype {entry['dtype']}"
 
 
 def _shape_matches(shape: tuple[int, ...], spec_shape: list) -> bool:
     if len(shape) != len(spec_shape):
         return False
-    return all(s is None or int(s) == d for s, d in zip(spec_shape, shape))
+    return all((d >= 1) if s is None else int(s) == d for s, d in zip(spec_shape, shape))
 
 
 def _as_text(value: Any) -> str | None:
@@ -143,6 +149,9 @@ def validate_observation(obs: Any, input_spec: Mapping[str, Mapping[str, Any]]) 
             text = _as_text(value)
             if text is None:
                 raise ObservationError(key, f"expected a string, received {_describe(value)}")
+            limit = entry.get("max_chars")
+            if limit is not None and len(text) > int(limit):
+                raise ObservationError(key, f"{len(text)} characters; the limit is {int(limit)}")
             clean[key] = text
         else:
             clean[key] = _check_array(key, value, entry)
