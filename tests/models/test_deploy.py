@@ -48,3 +48,21 @@ def test_deployed_futureduet_keeps_the_wrist_pathway():
 def test_heavy_encoder_variant_deploys_its_teacher():
     m = fd.get_config("tiny-heavy-encoder").create_model().deploy()
     assert any(k.startswith("wrist_encoder.teacher.") for k in m.state_dict())
+
+
+def test_deployed_heavy_encoder_reads_the_teachers_unpooled_tokens():
+    """The teacher's 4x4 (tiny: 2x2) pooling is for the offline cache only; deployed, the heavy
+    encoder hands every teacher token to A_int."""
+    torch.manual_seed(0)
+    cfg = fd.get_config("tiny-heavy-encoder")
+    enc = cfg.create_model().deploy().wrist_encoder
+    w, t = cfg.wrist, cfg.wrist.teacher
+    wrist = cfg.fake_observation(2)["wrist_images"]
+    h_w = enc(wrist)
+    per_view = (w.history // t.tubelet_size) * (t.crop_size // t.patch_size) ** 2
+    assert per_view > (w.history // t.tubelet_size) * t.pool_grid[0] * t.pool_grid[1]
+    assert h_w.shape == (2, w.num_views * per_view, w.encoder_dim)
+    raw = enc.teacher.tokens(wrist.flatten(0, 1)).flatten(1, 3)  # (B*V, N, D_t)
+    z = torch.nn.functional.layer_norm(raw, raw.shape[-1:])
+    want = enc.norm((enc.proj(z).unflatten(0, (2, w.num_views)) + enc.view_embed).flatten(1, 2))
+    torch.testing.assert_close(h_w, want)

@@ -1,9 +1,10 @@
 """Frozen video teacher (V-JEPA 2 / 2.1) producing future-clip latents for the wrist objective.
 
 The teacher is training-only (its latents are cached offline), except in the paper's "deployed
-heavy encoder" variant, where it is the deployed wrist encoder. Token maps are average-pooled to
-`pool_grid` per temporal tubelet and layer-normalised (parameter-free), the usual JEPA target
-normalisation, so cached targets stay small and well scaled.
+heavy encoder" variant, where it is the deployed wrist encoder. For the cache, token maps are
+average-pooled to `pool_grid` per temporal tubelet and layer-normalised (parameter-free), the usual
+JEPA target normalisation, so cached targets stay small and well scaled (`encode_clip`). As the
+deployed encoder it reads every token, with the same normalisation (`encode_full`).
 """
 
 from __future__ import annotations
@@ -77,7 +78,15 @@ class VideoTeacher(nn.Module):
 
     @torch.no_grad()
     def encode_clip(self, frames: torch.Tensor) -> torch.Tensor:
+        """Cached-target form: pooled to `pool_grid` per tubelet, (B, T' * pool cells, D)."""
         return self.pool(self.tokens(frames))
+
+    @torch.no_grad()
+    def encode_full(self, frames: torch.Tensor) -> torch.Tensor:
+        """Deployed-encoder form: every token, layer-normalised like the targets, (B, T' * gh * gw, D).
+        Pooling exists only to keep the offline cache small; nothing is cached at deployment."""
+        x = self.tokens(frames).flatten(1, 3).float()
+        return F.layer_norm(x, x.shape[-1:])
 
     def pool(self, tok: torch.Tensor) -> torch.Tensor:
         b, t = tok.shape[:2]

@@ -54,7 +54,10 @@ class OnlineWristEncoder(nn.Module):
 
 class TeacherWristEncoder(nn.Module):
     """The paper's 'deployed heavy encoder' variant: the frozen video teacher reads the wrist history
-    at deployment; only a linear projection and the view embeddings are trained."""
+    at deployment; only a linear projection and the view embeddings are trained. It reads the
+    teacher's un-pooled tokens: the 4x4 pooling of the cached targets exists only to keep the cache
+    small, and at deployment there is no cache (pooled, the teacher gave 32 tokens per view against
+    E^w's 160 on the paper presets)."""
 
     def __init__(self, cfg: WristConfig):
         super().__init__()
@@ -63,7 +66,7 @@ class TeacherWristEncoder(nn.Module):
         self.cfg = cfg
         self.teacher = build_teacher(cfg.teacher)
         t = cfg.teacher
-        self.tokens_per_view = (cfg.history // t.tubelet_size) * t.pool_grid[0] * t.pool_grid[1]
+        self.tokens_per_view = (cfg.history // t.tubelet_size) * (t.crop_size // t.patch_size) ** 2
         self.proj = nn.Linear(t.hidden_size, cfg.encoder_dim)
         self.view_embed = nn.Parameter(torch.randn(1, cfg.num_views, 1, cfg.encoder_dim) * 0.02)
         self.norm = nn.LayerNorm(cfg.encoder_dim)
@@ -73,7 +76,7 @@ class TeacherWristEncoder(nn.Module):
         b, v = wrist.shape[:2]
         _check_wrist(wrist, self.cfg)
         with torch.no_grad():
-            z = self.teacher.encode_clip(wrist.flatten(0, 1))  # (B*V, N, D_t)
+            z = self.teacher.encode_full(wrist.flatten(0, 1))  # (B*V, N, D_t), N = tokens_per_view
         z = self.proj(z.to(self.proj.weight.dtype)).unflatten(0, (b, v)) + self.view_embed[:, :v]
         return self.norm(z.flatten(1, 2))
 
