@@ -186,6 +186,9 @@ def _tiny(num_views: int, action_dim: int, state_dim: int, wrist_keys: tuple[str
             num_views=num_views,
             image_size=(64, 64),
             history=4,
+            # = replan_steps: a plain openpi client (one frame per 8 executed actions) gives the
+            # model the same wrist history as one that sends every frame (docs/deployment.md).
+            history_stride=8,
             encoder_dim=64,
             encoder_layers=1,
             encoder_heads=2,

@@ -150,6 +150,10 @@ class WristConfig:
     num_views: int = 2
     image_size: tuple[int, int] = (128, 160)
     history: int = 4  # wrist frames read by E^w (current one included)
+    # Control steps between those frames (training windows and deployment alike). 1: consecutive
+    # frames. Equal to (a multiple of) replan_steps: a client that sends only the frames it plans
+    # on, as openpi's examples do, gives the model exactly the training-time history.
+    history_stride: int = 1
     # Lightweight online encoder E^w: tubelet ViT.
     encoder_dim: int = 384
     encoder_layers: int = 4
@@ -359,6 +363,8 @@ class FutureDuetConfig:
                 errs.append(f"wrist.image_size {self.wrist.image_size} must be divisible by wrist.patch_size {p}")
             if self.wrist.history % self.wrist.tubelet_size:
                 errs.append("wrist.history must be a multiple of wrist.tubelet_size")
+            if self.wrist.history_stride < 1:
+                errs.append(f"wrist.history_stride must be >= 1, got {self.wrist.history_stride}")
         if len(self.wrist_camera_keys) < self.wrist.num_views and self.uses_wrist_views:
             errs.append(
                 f"wrist.num_views={self.wrist.num_views} but only {len(self.wrist_camera_keys)} wrist_camera_keys"

@@ -10,7 +10,7 @@ A window starting at raw frame t (every frame of every episode is a start, as in
 | main video | t, t+s, ..., t+H (s = cfg.video_stride) | cfg.num_video_frames |
 | video latents | frame 0 alone, then groups of codec.temporal_factor video frames | cfg.num_latent_frames |
 | masks / skeletons | t + delta_k, delta_k = cfg.future_offsets | K = cfg.num_future_latent_frames |
-| wrist history | t-T+1 .. t (T = wrist.history) | T |
+| wrist history | t-(T-1)s', ..., t-s', t (T = wrist.history, s' = wrist.history_stride) | T |
 | wrist teacher clip | t + c, t + 2c, ..., c = H // teacher.frames_per_clip | teacher.frames_per_clip |
 | wrist RGB target | t + r, ..., r = H // wrist.rgb_target_frames | wrist.rgb_target_frames |
 
@@ -38,6 +38,7 @@ class WindowSpec:
     teacher_tubelet: int
     teacher_tokens_per_tubelet: int
     rgb_offsets: tuple[int, ...]
+    wrist_history_stride: int = 1
 
     @classmethod
     def from_config(cls, cfg) -> WindowSpec:
@@ -51,6 +52,7 @@ class WindowSpec:
             temporal_factor=cfg.codec.temporal_factor,
             future_offsets=tuple(cfg.future_offsets),
             wrist_history=cfg.wrist.history,
+            wrist_history_stride=int(getattr(cfg.wrist, "history_stride", 1)),
             teacher_offsets=tuple(c * j for j in range(1, t_cfg.frames_per_clip + 1)),
             teacher_tubelet=t_cfg.tubelet_size,
             teacher_tokens_per_tubelet=t_cfg.pool_grid[0] * t_cfg.pool_grid[1],
@@ -87,7 +89,8 @@ class WindowSpec:
         return self._future(t, self.future_offsets, length)
 
     def wrist_history_indices(self, t: int) -> np.ndarray:
-        return np.maximum(np.arange(t - self.wrist_history + 1, t + 1), 0)
+        s = self.wrist_history_stride
+        return np.maximum(t - s * np.arange(self.wrist_history - 1, -1, -1), 0)
 
     def teacher_clip(self, t: int, length: int):
         """(indices (frames_per_clip,), token valid (tokens_per_view,))."""
@@ -101,7 +104,7 @@ class WindowSpec:
     def raw_span(self, t: int) -> tuple[int, int]:
         """First and last raw frame a window at t may read (before clamping)."""
         last = max([self.horizon, *self.future_offsets, *self.teacher_offsets, *self.rgb_offsets])
-        return t - self.wrist_history + 1, t + last
+        return t - (self.wrist_history - 1) * self.wrist_history_stride, t + last
 
 
 def sample_index(lengths: dict[int, int]) -> np.ndarray:
