@@ -99,4 +99,8 @@ def convert_libero(files, out, *, size=None, fps: int = DEFAULT_FPS, overwrite: 
                 episode += 1
     if writer is None:
         raise DataError("no demonstrations found in the given files")
-    return writer.finalize()
+    info = writer.finalize()
+    from futureduet.data.stats import write_dataset_stats
+
+    write_dataset_stats(out)  # so a converted dataset trains at once (`data stats` recomputes)
+    return info

@@ -119,4 +119,8 @@ def convert_robotwin(task_dir, out, *, episodes: int | None = None, size=None, p
             feats["action"] = {"dtype": "float32", "shape": [14], "names": None}
             writer = LeRobotV3Writer(out, fps=fps, features=feats, robot_type="aloha-agilex", overwrite=overwrite)
         writer.add_episode(ep, task=instruction(task_dir, i, pool))
-    return writer.finalize()
+    info = writer.finalize()
+    from futureduet.data.stats import write_dataset_stats
+
+    write_dataset_stats(out)  # so a converted dataset trains at once (`data stats` recomputes)
+    return info

@@ -3,7 +3,8 @@
 Streams every episode once (float64 accumulation), checks each for NaN/inf and length mismatches
 (reported with episode and file; skipped and listed only with `skip_bad=True`), and writes
 `norm_stats.json` (docs/interfaces.md) to DATASET/meta/ by default, where the dataloader and
-`futureduet train` pick it up and copy it into every checkpoint.
+`futureduet train` pick it up and copy it into every checkpoint. The dataset writers (`sim demos`,
+`data convert`) already write zscore statistics there (`write_dataset_stats`); this recomputes them.
 
 Modes: one for all dimensions (`zscore`, `minmax`, `identity`) or a comma list with one per
 dimension, e.g. LIBERO's "minmax,minmax,minmax,minmax,minmax,minmax,identity" (delta EEF
@@ -55,3 +56,12 @@ def dataset_stats(
 
 def default_stats_path(data_dir: str | Path) -> Path:
     return Path(data_dir) / "meta" / "norm_stats.json"
+
+
+def write_dataset_stats(data_dir: str | Path) -> Path:
+    """zscore statistics of the LeRobot `action` / `observation.state` keys, written beside the data.
+
+    Dataset writers (`sim demos`, `data convert`) call this so that a fresh dataset trains at once;
+    `futureduet data stats` recomputes them with other modes or keys."""
+    norm, _ = dataset_stats(data_dir)
+    return norm.save(default_stats_path(data_dir))

@@ -2,7 +2,8 @@
 
 Output directory::
 
-    DIR/meta, DIR/data, DIR/videos   the LeRobot v3.0 dataset (data/lerobot_writer.py)
+    DIR/meta, DIR/data, DIR/videos   the LeRobot v3.0 dataset (data/lerobot_writer.py), with
+                                     meta/norm_stats.json (zscore; `futureduet data stats` recomputes)
     DIR/oracle/                      masks, link positions, camera matrices (sim/oracle.py)
     DIR/demo_report.json             per-task kept/attempted episodes, throughput
     DIR/staging/                     one .npz per finished attempt + attempts.jsonl (resume cache)
@@ -221,6 +222,9 @@ def _assemble(out: Path, cfg: DemoConfig, suite, tasks) -> dict:
         raise RuntimeError("the expert produced no successful episode; nothing to write")
     info = writer.finalize()
     oracle.write_index(out, index)
+    from futureduet.data.stats import write_dataset_stats
+
+    write_dataset_stats(out)  # so `futureduet train` runs on a fresh dataset (`data stats` recomputes)
     total_ok = sum(v["successes"] for v in per_task.values())
     total = sum(v["attempts"] for v in per_task.values())
     return {"suite": cfg.suite, "setting": cfg.setting, "image_size": cfg.image_size,

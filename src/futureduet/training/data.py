@@ -13,6 +13,7 @@ micro-batch, rank): deterministic, different on every rank, no disk needed.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import torch
@@ -49,9 +50,15 @@ class BatchStream:
         from futureduet.data.dataset import WindowDataset
 
         ns = Path(norm_stats) if norm_stats else Path(data) / "meta" / "norm_stats.json"
-        if not ns.is_file():
-            raise FileNotFoundError(f"normalisation stats {ns} not found: run `futureduet data stats {data}` "
-                                    "or pass --norm-stats FILE")
+        if not ns.is_file() and norm_stats:
+            raise FileNotFoundError(f"normalisation stats {ns} not found (--norm-stats)")
+        if not ns.is_file():  # a dataset written before its writer made them: compute once, say so
+            from futureduet.data.stats import dataset_stats
+
+            norm, _ = dataset_stats(data, action_key=cfg.action_key, state_key=cfg.state_key)
+            norm.save(ns)  # atomic, so ranks that race here write the same file safely
+            print(f"futureduet train: {ns} was missing: computed zscore statistics from {data} and wrote them "
+                  "(`futureduet data stats` for other modes)", file=sys.stderr)
         self.dataset = WindowDataset(cfg, data, cache, normalizer=ns, seed=seed)
         import json
 
