@@ -1,4 +1,5 @@
-"""`futureduet diagnose readout ...`: attention readout and K/V intervention on matched queries."""
+"""`futureduet diagnose readout ...`: attention readout and K/V intervention on matched queries;
+`futureduet diagnose openloop ...`: a checkpoint's action error on recorded episodes (openloop.py)."""
 
 from __future__ import annotations
 
@@ -31,12 +32,42 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--no-intervention", action="store_true", help="attention readout only")
     s.add_argument("--heatmaps", type=int, default=6)
     s.add_argument("--no-progress", action="store_true")
+    o = sub.add_parser("openloop", help="action error of the policy's chunks on recorded episodes, "
+                       "against the dataset's actions and the mean action")
+    o.add_argument("--checkpoint", required=True, help="checkpoint directory (e.g. RUN/deployed)")
+    o.add_argument("--data", required=True, help="a LeRobot dataset: the training data or held-out demos")
+    o.add_argument("--out", required=True, help="output directory (openloop.json, openloop.md)")
+    o.add_argument("--episodes-per-task", type=int, default=5, help="the first N episodes of each task")
+    o.add_argument("--replan-steps", type=int, default=None, help="default: the checkpoint's")
+    o.add_argument("--split", default="auto", choices=("auto", "train", "held-out"),
+                   help="label of the episodes; auto: 'train' if the run's train_config.json names --data")
+    o.add_argument("--seed", type=int, default=0, help="the policy's noise seed")
+    o.add_argument("--steps", type=int, default=None, help="flow steps (default: the checkpoint's)")
+    o.add_argument("--no-progress", action="store_true")
     return p
+
+
+def _openloop(args) -> int:
+    from futureduet.diagnostics.openloop import OpenLoopConfig, markdown, run_openloop
+
+    cfg = OpenLoopConfig(checkpoint=args.checkpoint, data=args.data, out=args.out,
+                         episodes_per_task=args.episodes_per_task, replan_steps=args.replan_steps,
+                         split=args.split, seed=args.seed, num_steps=args.steps, progress=not args.no_progress)
+    try:
+        result = run_openloop(cfg)
+    except (ValueError, FileNotFoundError) as e:  # DataError is a ValueError
+        print(f"futureduet diagnose: error: {e}", file=sys.stderr)
+        return 2
+    print(markdown(result))
+    print(f"results in {args.out}/openloop.json, openloop.md")
+    return 0
 
 
 def main(argv: list[str]) -> int:
     p = _parser()
     args = p.parse_args(argv)
+    if args.command == "openloop":
+        return _openloop(args)
     if args.command != "readout":
         p.print_help(sys.stderr)
         return 2
