@@ -33,13 +33,24 @@ def test_plan_lists_every_training_and_shares_caches(tmp_path):
     assert len(set(caches.values())) == 8  # each arm caches a different target set
 
 
+@pytest.mark.slow
 def test_tiny_study_runs_end_to_end_and_resumes(quick_demos, tmp_path, capsys):
+    from futureduet.targets.build import build_cache, verify_cache
+
     data, _ = quick_demos
     out = tmp_path / "study"
     args = ["study", "run", "wrist", "--out", str(out), "--data", str(data), "--tasks", "drawer-close",
             "--arms", "main-only,separate", "--train-steps", "2", "--batch-size", "2", "--eval-episodes", "1",
             "--readout-queries", "2", "--no-progress"]
+    # A cache build killed part-way (cache.json is written first, a shard is missing) is finished,
+    # not taken for done (the runner used to skip any cache with a cache.json).
+    s = Study(StudyConfig(study="wrist", out=str(out), data=str(data), tasks=("drawer-close",), arms=("main-only",)))
+    arm = s.spec.arm("main-only")
+    cache = s.cache_dir(arm)
+    build_cache(s.arm_config(arm), data, cache, rank=0, world=1)
+    next((cache / "shards").glob("*.safetensors")).unlink()
     assert cli(args) == 0, capsys.readouterr().err
+    assert verify_cache(cache, s.arm_config(arm), data) == []
     res = json.loads((out / "study.json").read_text())
     assert [r["arm"] for r in res["runs"]] == ["main-only", "separate"]
     for r in res["runs"]:
@@ -63,3 +74,146 @@ def test_bad_study_input_is_named(tmp_path, capsys):
     assert "studies: ['factorial', 'wrist']" in capsys.readouterr().err
     assert cli(["study", "run", "wrist", "--arms", "nope", "--out", str(tmp_path), "--dry-run"]) == 2
     assert "has no arm 'nope'" in capsys.readouterr().err
+
+
+def _work(**kw):
+    from futureduet.studies.budget import Work
+
+    base = {"arms": ("main-only", "unified", "separate", "separate-rgb", "separate-latent", "heavy-encoder"),
+            "seeds": (0, 1, 2), "eval_episodes": 20, "tasks": 3, "demo_episodes": 50, "train_steps": 3000,
+            "batch_size": 8, "teacher_steps": 100, "need_demos": True, "need_teacher": True, "cache_groups": {},
+            "parallel": 2, "drop_order": STUDIES["wrist"].drop_order}
+    return Work(**{**base, **kw})
+
+
+def test_budget_cuts_episodes_then_seeds_then_arms_and_says_so():
+    from futureduet.studies.budget import Costs, estimate_hours, fit
+
+    c = Costs()
+    full = estimate_hours(_work(), c)
+    w, cut, est = fit(_work(), c, full + 0.01)
+    assert cut == [] and w == _work() and est <= full + 0.01
+    # A little less: evaluation episodes first, never below what keeps >= 50 per task and arm (17 x 3 seeds).
+    w, cut, est = fit(_work(), c, full - 0.08)
+    assert w.seeds == (0, 1, 2) and 17 <= w.eval_episodes < 20 and cut[0].startswith("evaluation episodes")
+    # Much less: seeds go next, then episodes down to 5, then arms in the study's drop order.
+    w, cut, _ = fit(_work(), c, full / 3)
+    assert len(w.seeds) < 3 and len(w.arms) == 6 and any("training seeds" in x for x in cut)
+    w, cut, est = fit(_work(), c, estimate_hours(_work(seeds=(0,), eval_episodes=5), c) / 2)
+    assert w.seeds == (0,) and w.eval_episodes == 5
+    assert w.arms == ("main-only", "separate-latent")  # the two ends of the paper's ordering stay longest
+    assert cut[-1] == "arms dropped: unified, separate, separate-rgb, heavy-encoder"
+    with pytest.raises(ValueError, match="even the smallest plan"):
+        fit(_work(), c, 0.01)
+    # Work already done costs nothing.
+    done = frozenset((a, s) for a in _work().arms for s in (0, 1, 2))
+    assert estimate_hours(_work(trained=done), c) < full / 2
+
+
+def test_budget_dry_run_prints_what_it_cut(tmp_path, capsys):
+    args = ["study", "run", "wrist", "--suite", "mw10", "--seeds", "0,1,2", "--eval-episodes", "20", "--out",
+            str(tmp_path), "--dry-run"]
+    assert cli(args + ["--budget-hours", "1"]) == 0
+    cap = capsys.readouterr()
+    plan = json.loads(cap.out)
+    assert "--budget-hours 1: cut" in cap.err and plan["budget"]["cut"] != ["nothing"]
+    assert plan["estimate_hours"] <= 1 and plan["seeds"] == [0] and len(plan["arms"]) < 6
+    assert cli(args + ["--budget-hours", "100"]) == 0
+    assert json.loads(capsys.readouterr().out)["budget"]["cut"] == ["nothing"]
+
+
+def _fake_result(tmp_path):
+    from futureduet.studies.report import summarize_runs
+
+    s = Study(StudyConfig(study="wrist", out=str(tmp_path), arms=("main-only", "separate"), seeds=(0, 1),
+                          eval_episodes=4, tasks=("drawer-close", "push")))
+    plan = s.plan()
+    runs = [{"arm": a, "seed": seed, "mean_success": m, "tasks": {"drawer-close": 2 * m, "push": 0.0},
+             "episodes_per_task": 4, "deployed_params": 1_000_000 + 1000 * i, "infer_ms": 90.0}
+            for i, (a, seed, m) in enumerate([("main-only", 0, 0.25), ("main-only", 1, 0.125),
+                                              ("separate", 0, 0.5), ("separate", 1, 0.375)])]
+    return {"plan": plan, "runs": runs, "summary": summarize_runs(runs, ["main-only", "separate"], s.tasks)}
+
+
+def test_study_report_regenerates_the_table_from_study_json(tmp_path, capsys):
+    from futureduet.studies.report import markdown, wilson
+
+    result = _fake_result(tmp_path)
+    (tmp_path / "study.json").write_text(json.dumps(result))
+    out = tmp_path / "tables.md"
+    assert cli(["study", "report", str(tmp_path), "--out", str(out)]) == 0
+    text = out.read_text()
+    assert text == markdown(json.loads(json.dumps(result))) and text in capsys.readouterr().out
+    assert "| `separate` | 87.5 ± 17.7 | 0.0 ± 0.0 | **43.8 ± 8.8** |" in text
+    lo, hi = wilson(0.4375, 16)  # 2 seeds x 2 tasks x 4 episodes
+    assert f"{100 * lo:.0f}-{100 * hi:.0f} (n=16)" in text
+    assert cli(["study", "report", str(tmp_path / "nope.json")]) == 2
+    assert "no study.json there" in capsys.readouterr().err
+
+
+def test_progress_line_has_an_eta_per_arm(tmp_path):
+    from futureduet.studies.budget import Costs
+    from futureduet.studies.progress import Progress
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    for d, stage in ((a, "train"), (b, "eval")):
+        (d / "run").mkdir(parents=True)
+        (d / "status.json").write_text(json.dumps({"stage": stage}))
+    (a / "run" / "metrics.jsonl").write_text("".join(json.dumps({"step": i, "act": 1.0}) + "\n" for i in range(1, 31)))
+    (b / "eval" / "episodes" / "push").mkdir(parents=True)
+    for i in range(3):
+        (b / "eval" / "episodes" / "push" / f"seed_{i}.json").write_text("{}")
+    p = Progress("wrist", jobs=4, parallel=2, train_steps=600, eval_episodes=5, tasks=2, costs=Costs())
+    line = p.line({"main-only/s0": a, "separate/s0": b}, done=1, queued=1)
+    assert line.startswith("[study wrist: 1/4 done")
+    assert "main-only/s0 train 30/600 ETA" in line and "separate/s0 eval 3/10 ep ETA" in line
+    assert "study ETA ~" in line
+
+
+@pytest.mark.slow
+def test_study_resumes_after_the_study_process_is_killed(quick_demos, tmp_path):
+    """Two arms at once; SIGKILL the study process mid-training; the re-run finishes both and
+    continues the interrupted trainings from their checkpoints (the job processes stop with it)."""
+    import fcntl
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    data, _ = quick_demos
+    out = tmp_path / "study"
+    cmd = [sys.executable, "-m", "futureduet", "study", "run", "wrist", "--out", str(out), "--data", str(data),
+           "--tasks", "drawer-close", "--arms", "main-only,separate", "--train-steps", "40", "--batch-size", "2",
+           "--eval-episodes", "1", "--parallel", "2", "--progress-every", "0"]
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    ckpts = [out / "arms" / a / "seed_0" / "run" / "checkpoints" for a in ("main-only", "separate")]
+    deadline = time.monotonic() + 300
+    while not all(c.is_dir() and any(c.glob("step_*")) for c in ckpts) and proc.poll() is None:
+        assert time.monotonic() < deadline, "no checkpoint within 300 s"
+        time.sleep(0.5)
+    assert proc.poll() is None, proc.stderr.read()
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    for d in ckpts:  # the job processes notice and stop: their lock is released
+        lock = d.parent.parent / ".lock"
+        t0 = time.monotonic()
+        while True:
+            with lock.open("a") as f:
+                try:
+                    fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    break
+                except BlockingIOError:
+                    assert time.monotonic() - t0 < 120, f"job in {d.parent.parent} still running"
+                    time.sleep(0.5)
+    assert not (out / "study.json").is_file() or len(json.loads((out / "study.json").read_text())["runs"]) < 2
+    again = subprocess.run(cmd, check=False, env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    res = json.loads((out / "study.json").read_text())
+    assert sorted(r["arm"] for r in res["runs"]) == ["main-only", "separate"]
+    for c in ckpts:  # resumed, not restarted: every step trained once, up to the last
+        rows = [json.loads(x) for x in (c.parent / "metrics.jsonl").read_text().splitlines() if x.strip()]
+        steps = [r["step"] for r in rows if "act" in r]
+        assert max(steps) == 40 and len(steps) == len(set(steps)), steps
+    assert "ETA" in again.stderr and "[study wrist:" in again.stderr

@@ -1,4 +1,9 @@
-"""`futureduet study list|run ...`: the paper's controlled studies at embedded scale."""
+"""`futureduet study list|run|report ...`: the paper's controlled studies at embedded scale.
+
+    futureduet study list
+    futureduet study run STUDY --out DIR [--seeds 0,1,2] [--parallel 2] [--budget-hours H] [--dry-run] ...
+    futureduet study report DIR/study.json [more study.json ...] [--out FILE.md]
+"""
 
 from __future__ import annotations
 
@@ -26,13 +31,41 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--seeds", default="0", help="training seeds, e.g. 0,1,2 (the paper: three)")
     r.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes per task and seed")
     r.add_argument("--arms", default="", help="comma-separated subset of the study's arms")
-    r.add_argument("--workers", type=int, default=1, help="sim worker processes")
-    r.add_argument("--threads", type=int, default=1, help="torch threads for training")
+    r.add_argument("--workers", type=int, default=1, help="sim worker processes per job")
+    r.add_argument("--threads", type=int, default=1, help="torch threads per job")
+    r.add_argument("--parallel", type=int, default=2,
+                   help="jobs (arm, seed) at once, one process each (default 2: one per core of a 2-core CPU)")
+    r.add_argument("--budget-hours", type=float, default=None,
+                   help="fit seeds x evaluation episodes (then arms) into H wall-clock hours; says what it cut")
+    r.add_argument("--progress-every", type=float, default=60.0, help="seconds between progress lines")
     r.add_argument("--readout-queries", type=int, default=0,
                    help="then run `diagnose readout` on the arms' first-seed checkpoints (the paper: 48)")
     r.add_argument("--dry-run", action="store_true", help="print the plan and stop")
     r.add_argument("--no-progress", action="store_true")
+    rep = sub.add_parser("report", help="regenerate the tables from study.json files (e.g. committed results/)")
+    rep.add_argument("paths", nargs="+", help="study.json files, or study directories holding one")
+    rep.add_argument("--out", default=None, help="write the tables to this markdown file too")
     return p
+
+
+def _report(paths: list[str], out: str | None) -> int:
+    from pathlib import Path
+
+    from futureduet.studies.report import regenerate
+
+    parts = []
+    for p in paths:
+        f = Path(p) / "study.json" if Path(p).is_dir() else Path(p)
+        if not f.is_file():
+            raise FileNotFoundError(f"{p}: no study.json there")
+        parts.append(regenerate(json.loads(f.read_text()), where=str(f)))
+    text = "\n".join(parts)
+    print(text)
+    if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(text)
+        print(f"wrote {out}", file=sys.stderr)
+    return 0
 
 
 def main(argv: list[str]) -> int:
@@ -46,6 +79,12 @@ def main(argv: list[str]) -> int:
             for arm in s.arms:
                 print(f"  {arm.name:<26} {arm.description}")
         return 0
+    if a.command == "report":
+        try:
+            return _report(a.paths, a.out)
+        except (FileNotFoundError, ValueError, KeyError) as e:
+            print(f"futureduet study report: error: {e}", file=sys.stderr)
+            return 2
     if a.command != "run":
         p.print_help(sys.stderr)
         return 2
@@ -59,7 +98,8 @@ def main(argv: list[str]) -> int:
                           episodes=a.episodes, data=a.data, teacher=a.teacher, teacher_steps=a.teacher_steps,
                           train_steps=a.train_steps, batch_size=a.batch_size,
                           seeds=tuple(int(s) for s in split(a.seeds)), eval_episodes=a.eval_episodes,
-                          arms=split(a.arms), workers=a.workers, threads=a.threads,
+                          arms=split(a.arms), workers=a.workers, threads=a.threads, parallel=a.parallel,
+                          budget_hours=a.budget_hours, progress_every=a.progress_every,
                           readout_queries=a.readout_queries, progress=not a.no_progress,
                           dry_run=a.dry_run)
         result = run_study(cfg)

@@ -1,9 +1,21 @@
-"""Study tables and figure: per arm, success per task and overall (mean ± sd over seeds)."""
+"""Study tables and figure: per arm, success per task and overall (mean ± sd over seeds), with a
+95% interval of the overall success over all evaluation episodes (Wilson score interval on the
+pooled episodes: it covers evaluation noise, not seed-to-seed variance, which the sd shows)."""
 
 from __future__ import annotations
 
+import math
 import statistics
 from pathlib import Path
+
+
+def wilson(p: float, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% score interval of a success rate p measured on n episodes."""
+    if n <= 0:
+        return (0.0, 1.0)
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def _ms(values: list[float]) -> dict:
@@ -13,14 +25,16 @@ def _ms(values: list[float]) -> dict:
             "n": len(values)}
 
 
-def summarize_runs(runs: list[dict], arms: list[str], tasks: list[str]) -> dict:
+def summarize_runs(runs: list[dict], arms: list[str], tasks: list[str], episodes_per_task: int | None = None) -> dict:
     out = {}
     for arm in arms:
         rs = [r for r in runs if r["arm"] == arm]
         if not rs:
             continue
+        n = sum(len(r["tasks"]) * r.get("episodes_per_task", episodes_per_task or 0) for r in rs)
+        overall = _ms([r["mean_success"] for r in rs])
         out[arm] = {
-            "overall": _ms([r["mean_success"] for r in rs]),
+            "overall": overall, "episodes": n, "ci95": list(wilson(overall["mean"], n)) if n else None,
             "tasks": {t: _ms([r["tasks"][t] for r in rs if t in r["tasks"]]) for t in tasks},
             "infer_ms": statistics.median(r["infer_ms"] for r in rs),
             "deployed_params": rs[0]["deployed_params"],
@@ -42,17 +56,36 @@ def markdown(result: dict) -> str:
              f"{plan['eval_seeds'][1]} (the same for every arm). Success rate in % (mean ± sd over seeds).")
     lines = [f"# Study `{plan['study']}` on `{plan['suite']}` ({plan['setting']})", "", plan["description"], "",
              setup, "",
-             "| arm | " + " | ".join(tasks) + " | overall | deployed params | infer ms |",
-             "|---|" + "---:|" * (len(tasks) + 3)]
+             "| arm | " + " | ".join(tasks) + " | overall | 95% interval (episodes) | deployed params | infer ms |",
+             "|---|" + "---:|" * (len(tasks) + 4)]
     desc = {a["name"]: a["description"] for a in plan["arms"]}
     for arm, s in summ.items():
         lines.append(f"| `{arm}` | " + " | ".join(_fmt(s["tasks"][t]) for t in tasks)
-                     + f" | **{_fmt(s['overall'])}** | {s['deployed_params'] / 1e6:.2f} M | {s['infer_ms']:.0f} |")
+                     + f" | **{_fmt(s['overall'])}** | {_ci(s)} | {s['deployed_params'] / 1e6:.2f} M"
+                     + f" | {s['infer_ms']:.0f} |")
     lines += ["", "Arms:", ""] + [f"- `{k}`: {v}" for k, v in desc.items()]
     note = ("infer ms: median CPU latency of one `Policy.infer` (batch 1, one thread) on this machine; "
             "use `futureduet bench latency` for the benchmark.")
     lines += ["", note, ""]
     return "\n".join(lines)
+
+
+def _ci(s: dict) -> str:
+    if not s.get("ci95"):
+        return "-"
+    lo, hi = s["ci95"]
+    return f"{100 * lo:.0f}-{100 * hi:.0f} (n={s['episodes']})"
+
+
+def regenerate(result: dict, where: str = "study.json") -> str:
+    """The study's table recomputed from its runs (a committed study.json is enough)."""
+    for key in ("plan", "runs"):
+        if key not in result:
+            raise ValueError(f"{where}: not a study.json (no '{key}')")
+    plan = result["plan"]
+    arms = [a["name"] for a in plan["arms"]]
+    summary = summarize_runs(result["runs"], arms, plan["tasks"], plan.get("eval_episodes_per_task"))
+    return markdown({"plan": plan, "runs": result["runs"], "summary": summary})
 
 
 def write_report(result: dict, root: Path) -> None:

@@ -6,32 +6,45 @@ Layout of OUT (every stage resumes; re-running the same command continues where 
     OUT/teacher/                  embedded V-JEPA-style teacher (only if an arm needs it)
     OUT/caches/<fingerprint>/     target caches, shared by arms whose cached targets agree
     OUT/arms/<arm>/seed_<s>/      config.json, run/ (training, deployed/), eval/ (results.json),
-                                  deployed_cost.json
+                                  deployed_cost.json, timings.json, result.json, status.json
     OUT/study.json, study.md, study.png
     OUT/readout/                  with --readout-queries N: `diagnose readout` over the arms
 
+The stages are `futureduet.pipeline`'s, under its one skip/resume rule, so a kill at any point
+loses at most the work since the stage's own last save (a training checkpoint, an episode).
+Jobs (arm, seed) run `parallel` at once, one process each with one torch thread (the tiny
+models gain nothing from a second thread and two arms fill two cores); seed 0 of every arm runs
+before seed 1 of any, so a study stopped early still compares all arms. A lock per run directory
+keeps two processes off one job, a lock per cache lets arms that share a cache build it once,
+and a job process stops when the study process dies (Linux), so a re-run never races an orphan.
 Every arm is evaluated on the same evaluation seeds; training seeds vary the initialisation and
-the data order. The stages are the project's own commands, run in this process.
+the data order.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import fcntl
 import json
 import os
 import statistics
 import sys
 import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
+from multiprocessing import get_context
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from futureduet.sim.suites import EVAL_SEED_BASE, get_suite, resolve_run
+from futureduet.studies import budget
 from futureduet.studies.specs import Arm, get_study, preset_for_suite
 
 
-@dataclass
+@dataclass(frozen=True)
 class StudyConfig:
     study: str
     out: str
@@ -47,10 +60,13 @@ class StudyConfig:
     seeds: tuple[int, ...] = (0,)
     eval_episodes: int = 10
     arms: tuple[str, ...] = ()  # subset of the study's arms (default: all)
-    workers: int = 1
-    threads: int = 1
+    workers: int = 1  # sim worker processes per job
+    threads: int = 1  # torch threads per job
+    parallel: int = 2  # jobs (arm, seed) at once, one process each
+    budget_hours: float | None = None  # fit arms x seeds x evaluation episodes into this wall time
     readout_queries: int = 0  # > 0: run `diagnose readout` on every arm's first-seed checkpoint
     progress: bool = True
+    progress_every: float = 60.0  # seconds between progress lines
     dry_run: bool = False
 
 
@@ -58,9 +74,18 @@ def needs_teacher(cfg) -> bool:
     return cfg.separate_wrist and (cfg.wrist.target == "latent" or cfg.wrist.encoder == "teacher")
 
 
-def _check(code, stage: str) -> None:
-    if code not in (0, None):
-        raise RuntimeError(f"study stage '{stage}' failed with exit code {code}")
+@contextmanager
+def _lock(path: Path, wait_for_it: bool):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | (0 if wait_for_it else fcntl.LOCK_NB))
+        except BlockingIOError:
+            raise RuntimeError(f"{path.parent} is being run by another process (lock {path.name})") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 class Study:
@@ -73,10 +98,16 @@ class Study:
         self.arms: list[Arm] = [self.spec.arm(a) for a in cfg.arms] if cfg.arms else list(self.spec.arms)
         if not cfg.seeds:
             raise ValueError("give at least one training seed")
+        if cfg.parallel < 1:
+            raise ValueError(f"--parallel must be >= 1 (got {cfg.parallel})")
         self.root = Path(cfg.out)
         self.data = Path(cfg.data) if cfg.data else self.root / "data"
         self.teacher = Path(cfg.teacher) if cfg.teacher else self.root / "teacher"
         self.need_teacher = any(needs_teacher(a.config(self.preset)) for a in self.arms)
+        self.cut: list[str] = []
+        self.estimate_h: float | None = None
+        if cfg.budget_hours is not None:
+            self._fit_budget()
 
     # ------------------------------------------------------------------ plan
     def arm_config(self, arm: Arm):
@@ -93,97 +124,200 @@ class Study:
     def run_dir(self, arm: Arm, seed: int) -> Path:
         return self.root / "arms" / arm.name / f"seed_{seed}"
 
+    def jobs(self) -> list[tuple[Arm, int]]:
+        return [(a, s) for s in self.cfg.seeds for a in self.arms]
+
+    def work(self) -> budget.Work:
+        from futureduet.training.checkpointing import training_finished
+
+        trained, evaluated = set(), {}
+        for a, s in self.jobs():
+            d = self.run_dir(a, s)
+            if training_finished(d / "run", self.cfg.train_steps):
+                trained.add((a.name, s))
+            res = d / "eval" / "results.json"
+            if res.is_file():
+                evaluated[(a.name, s)] = json.loads(res.read_text()).get("episodes_per_task", 0)
+        return budget.Work(
+            arms=tuple(a.name for a in self.arms), seeds=tuple(self.cfg.seeds), eval_episodes=self.cfg.eval_episodes,
+            tasks=len(self.tasks), demo_episodes=self.cfg.episodes, train_steps=self.cfg.train_steps,
+            batch_size=self.cfg.batch_size, teacher_steps=self.cfg.teacher_steps,
+            need_demos=self.cfg.data is None and not (self.data / "meta" / "info.json").is_file(),
+            need_teacher=self.need_teacher and not (self.teacher / "model.safetensors").is_file(),
+            cache_groups={a.name: self.cache_dir(a).name for a in self.arms}, trained=frozenset(trained),
+            evaluated=evaluated, parallel=self.cfg.parallel, drop_order=self.spec.drop_order)
+
+    def costs(self) -> budget.Costs:
+        return budget.measured_costs(self.root)
+
+    def _fit_budget(self) -> None:
+        w, cut, est = budget.fit(self.work(), self.costs(), self.cfg.budget_hours)
+        self.cfg = dataclasses.replace(self.cfg, seeds=w.seeds, eval_episodes=w.eval_episodes)
+        self.arms = [a for a in self.arms if a.name in w.arms]
+        self.need_teacher = any(needs_teacher(a.config(self.preset)) for a in self.arms)
+        self.cut, self.estimate_h = cut, est
+
     def plan(self) -> dict:
-        return {
+        c = self.cfg
+        plan = {
             "study": self.spec.name, "description": self.spec.description, "suite": self.suite.name,
-            "setting": self.cfg.setting, "tasks": self.tasks, "preset": self.preset,
+            "setting": c.setting, "tasks": self.tasks, "preset": self.preset,
             "arms": [{**asdict(a), "cache": self.cache_dir(a).name} for a in self.arms],
-            "seeds": list(self.cfg.seeds), "train_steps": self.cfg.train_steps,
-            "eval_episodes_per_task": self.cfg.eval_episodes,
-            "eval_seeds": [EVAL_SEED_BASE, EVAL_SEED_BASE + self.cfg.eval_episodes - 1],
-            "trainings": len(self.arms) * len(self.cfg.seeds), "teacher": self.need_teacher,
+            "seeds": list(c.seeds), "train_steps": c.train_steps, "batch_size": c.batch_size,
+            "eval_episodes_per_task": c.eval_episodes,
+            "eval_seeds": [EVAL_SEED_BASE, EVAL_SEED_BASE + c.eval_episodes - 1],
+            "trainings": len(self.arms) * len(c.seeds), "teacher": self.need_teacher, "parallel": c.parallel,
+            "estimate_hours": round(budget.estimate_hours(self.work(), self.costs()), 2),
+            "cost_model": budget.describe(self.costs()),
         }
+        if c.budget_hours is not None:
+            plan["budget"] = {"hours": c.budget_hours, "estimate_hours": round(self.estimate_h, 2),
+                              "cut": self.cut or ["nothing"]}
+        return plan
 
     # ------------------------------------------------------------------ stages
-    def _progress(self) -> list[str]:
-        return [] if self.cfg.progress and sys.stderr.isatty() else ["--no-progress"]
+    def _bars(self) -> bool:
+        return self.cfg.progress and sys.stderr.isatty() and self.cfg.parallel == 1
 
     def shared(self) -> None:
-        from futureduet.data.cli import main as data_main
-        from futureduet.sim.cli import main as sim_main
-        from futureduet.targets.teacher_cli import main as teacher_main
+        from futureduet import pipeline as pl
+        from futureduet.configs import get_config
+        from futureduet.sim.demos import DemoConfig
 
         c = self.cfg
         if c.data is None:
-            _check(sim_main(["demos", "--suite", c.suite, "--setting", c.setting, "--episodes", str(c.episodes),
-                             "--tasks", ",".join(self.tasks), "--out", str(self.data), "--workers", str(c.workers),
-                             *self._progress()]), "demos")
-        if not (self.data / "meta" / "norm_stats.json").is_file():
-            _check(data_main(["stats", str(self.data), "--config", self.preset]), "stats")
-        if self.need_teacher and not (self.teacher / "model.safetensors").is_file():
+            pl.demos(DemoConfig(suite=c.suite, setting=c.setting, episodes=c.episodes, tasks=tuple(self.tasks),
+                                out=str(self.data), workers=c.workers, progress=self._bars()))
+        elif not (self.data / "meta" / "norm_stats.json").is_file():  # a dataset from before writers made them
+            pl.stats(pl.StatsConfig(data=str(self.data), model=get_config(self.preset)))
+        if self.need_teacher:
             if c.teacher is not None:
-                raise FileNotFoundError(f"--teacher {c.teacher}: no model.safetensors there")
-            _check(teacher_main(["pretrain", "--config", self.preset, "--data", str(self.data), "--out",
-                                 str(self.teacher), "--steps", str(c.teacher_steps)]), "teacher")
+                if not (self.teacher / "model.safetensors").is_file():
+                    raise FileNotFoundError(f"--teacher {c.teacher}: no model.safetensors there")
+            else:
+                pl.teacher(pl.TeacherConfig(model=get_config(self.preset), data=(str(self.data),),
+                                            out=str(self.teacher), steps=c.teacher_steps))
 
     def run_arm(self, arm: Arm, seed: int) -> dict:
-        from futureduet.eval.cli import main as eval_main
-        from futureduet.targets.cli import main as cache_main
-        from futureduet.training.checkpointing import latest_checkpoint, training_finished
-        from futureduet.training.cli import main as train_main
+        """One job: cache -> train -> eval -> deployed cost; its row of study.json."""
+        from futureduet import pipeline as pl
+        from futureduet.eval.sim_eval import EvalConfig
+        from futureduet.training.checkpointing import latest_checkpoint, list_checkpoints
+        from futureduet.training.config import TrainConfig
 
         c = self.cfg
         d = self.run_dir(arm, seed)
         d.mkdir(parents=True, exist_ok=True)
-        cfg = self.arm_config(arm)
-        cfg_path = d / "config.json"
-        cfg_path.write_text(json.dumps(cfg.to_dict(), indent=2))
-        cache, run, eval_dir = self.cache_dir(arm), d / "run", d / "eval"
-        t0 = time.perf_counter()
-        if not (cache / "cache.json").is_file():
-            _check(cache_main(["--config", str(cfg_path), "--data", str(self.data), "--out", str(cache)]), "cache")
-        trained = not training_finished(run, c.train_steps)
-        if trained:
-            args = ["--config", str(cfg_path), "--data", str(self.data), "--cache", str(cache), "--out", str(run),
-                    "--steps", str(c.train_steps), "--batch-size", str(c.batch_size), "--seed", str(seed),
-                    "--save-every", str(max(c.train_steps // 4, 1)), "--keep-last", "1",
-                    "--threads", str(c.threads), "--num-workers", "1", "--no-progress"]
-            if latest_checkpoint(run / "checkpoints") is not None:
-                args.append("--resume")
-            _check(train_main(args), "train")
-        t_train = time.perf_counter() - t0
-        if not (eval_dir / "results.json").is_file() or self._stale_eval(eval_dir):
-            _check(eval_main(["sim", "--policy", str(run / "deployed"), "--suite", c.suite, "--setting", c.setting,
-                              "--episodes", str(c.eval_episodes), "--tasks", ",".join(self.tasks), "--out",
-                              str(eval_dir), "--workers", str(c.workers), "--videos", "1", *self._progress()]), "eval")
-        res = json.loads((eval_dir / "results.json").read_text())
-        cost_path = d / "deployed_cost.json"  # measured once per trained model, not on every resume
-        if trained or not cost_path.is_file():
-            cost_path.write_text(json.dumps(deployed_cost(run / "deployed")))
-        return {"arm": arm.name, "seed": seed, "mean_success": res["mean_success"],
-                "tasks": {t: v["success"] for t, v in res["tasks"].items()},
-                "train_and_cache_s": round(t_train, 1), **json.loads(cost_path.read_text())}
+        with _lock(d / ".lock", wait_for_it=False):
+            cfg = self.arm_config(arm)
+            (d / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
+            cache, run, timings = self.cache_dir(arm), d / "run", {}
 
-    def _stale_eval(self, eval_dir: Path) -> bool:
-        res = json.loads((eval_dir / "results.json").read_text())
-        return res.get("episodes_per_task") != self.cfg.eval_episodes or sorted(res["tasks"]) != sorted(self.tasks)
+            def status(stage: str) -> None:  # read by the study process for its progress line
+                (d / "status.json").write_text(json.dumps({"stage": stage, "pid": os.getpid()}))
 
+            t0 = time.perf_counter()
+            status("cache")
+            with _lock(cache.with_name(cache.name + ".lock"), wait_for_it=True):  # arms sharing it wait
+                before = pl.run_id(cache, "cache")
+                pl.cache(pl.CacheConfig(model=cfg, data=str(self.data), out=str(cache)))
+                if pl.run_id(cache, "cache") != before:
+                    timings["cache_s_per_demo"] = (time.perf_counter() - t0) / max(c.episodes * len(self.tasks), 1)
+            status("train")
+            t1, last = time.perf_counter(), latest_checkpoint(run / "checkpoints")
+            start = list_checkpoints(run / "checkpoints")[-1][0] if last is not None else 0
+            before = pl.run_id(run, "train")
+            trained = pl.train(TrainConfig(
+                model=cfg, out=str(run), data=str(self.data), cache=str(cache), steps=c.train_steps,
+                batch_size=c.batch_size, seed=seed, save_every=max(c.train_steps // 4, 1), keep_last=1,
+                threads=c.threads, num_workers=1, progress=False))
+            train_run = pl.run_id(run, "train")
+            if train_run != before and c.train_steps > start:
+                timings["train_s_per_step"] = (time.perf_counter() - t1) / (c.train_steps - start) * 8 / c.batch_size
+            t_train = time.perf_counter() - t0
+            status("eval")
+            t2 = time.perf_counter()
+            before = pl.run_id(d / "eval", "eval")
+            ev = pl.evaluate(EvalConfig(policy=str(trained["deployed"]), suite=c.suite, setting=c.setting,
+                                        episodes=c.eval_episodes, tasks=tuple(self.tasks), out=str(d / "eval"),
+                                        workers=c.workers, videos=1, progress=self._bars()))
+            res = json.loads(ev["results"].read_text())
+            new = res.get("throughput", {}).get("new_episodes", 0)
+            if pl.run_id(d / "eval", "eval") != before and new:
+                timings["eval_s_per_episode"] = (time.perf_counter() - t2) / new
+            if timings:
+                old = json.loads((d / "timings.json").read_text()) if (d / "timings.json").is_file() else {}
+                (d / "timings.json").write_text(json.dumps({**old, **timings}))
+            cost_path = d / "deployed_cost.json"  # measured once per trained model, not on every resume
+            cost = json.loads(cost_path.read_text()) if cost_path.is_file() else {}
+            if cost.get("train_run") != train_run:
+                cost = {**deployed_cost(trained["deployed"]), "train_run": train_run}
+                cost_path.write_text(json.dumps(cost))
+            row = {"arm": arm.name, "seed": seed, "mean_success": res["mean_success"],
+                   "tasks": {t: v["success"] for t, v in res["tasks"].items()},
+                   "episodes_per_task": res["episodes_per_task"], "train_and_cache_s": round(t_train, 1),
+                   "deployed_params": cost["deployed_params"], "infer_ms": cost["infer_ms"]}
+            (d / "result.json").write_text(json.dumps(row))
+            status("done")
+            return row
+
+    # ------------------------------------------------------------------ the study
     def run(self) -> dict:
         plan = self.plan()
-        self.root.mkdir(parents=True, exist_ok=True)
+        if self.cut:
+            print(f"study {self.spec.name}: --budget-hours {self.cfg.budget_hours:g}: cut "
+                  f"{'; '.join(self.cut)}; planned {self.estimate_h:.2f} h", file=sys.stderr, flush=True)
         if self.cfg.dry_run:
             return {"plan": plan, "runs": []}
+        self.root.mkdir(parents=True, exist_ok=True)
         self.shared()
-        runs = []
-        for arm in self.arms:
-            for seed in self.cfg.seeds:
+        jobs = self.jobs()
+        rows: dict[tuple[str, int], dict] = {}
+        if self.cfg.parallel == 1 or len(jobs) == 1:
+            for arm, seed in jobs:
                 print(f"\n=== study {self.spec.name}: arm {arm.name}, seed {seed} ===", flush=True)
-                runs.append(self.run_arm(arm, seed))
-                self.write(plan, runs)
-        result = self.write(plan, runs)
+                rows[(arm.name, seed)] = self.run_arm(arm, seed)
+                self.write(plan, rows)
+        else:
+            self._run_parallel(plan, jobs, rows)
+        result = self.write(plan, rows)
         if self.cfg.readout_queries > 0:
             result["readout"] = self.readout()
         return result
+
+    def _run_parallel(self, plan: dict, jobs: list[tuple[Arm, int]], rows: dict) -> None:
+        from futureduet.studies.progress import Progress
+
+        c = self.cfg
+        prog = Progress(self.spec.name, len(jobs), c.parallel, c.train_steps, c.eval_episodes, len(self.tasks),
+                        self.costs(), c.batch_size)
+        failed: list[str] = []
+        started = time.time()
+        ctx = get_context("spawn")  # a fresh interpreter per job process: no forked torch/OpenMP state
+        with ProcessPoolExecutor(c.parallel, mp_context=ctx, initializer=_job_init, initargs=(c.threads,)) as pool:
+            futs = {pool.submit(_job, c, arm.name, seed): (arm, seed) for arm, seed in jobs}
+            pending, last = set(futs), 0.0
+            while pending:
+                done, pending = wait(pending, timeout=5.0, return_when=FIRST_COMPLETED)
+                for f in done:
+                    arm, seed = futs[f]
+                    try:
+                        rows[(arm.name, seed)] = f.result()
+                    except Exception as e:  # noqa: BLE001 - the other jobs carry on; a re-run resumes this one
+                        failed.append(f"arm {arm.name} seed {seed}: {type(e).__name__}: {e}")
+                        print(f"study {self.spec.name}: {failed[-1]}", file=sys.stderr, flush=True)
+                        for p in pending:
+                            p.cancel()  # start nothing new; the running jobs finish
+                    self.write(plan, rows)
+                if c.progress and pending and (done or time.time() - last >= c.progress_every):
+                    running = {f"{a.name}/s{s}": self.run_dir(a, s) for f2, (a, s) in futs.items()
+                               if f2 in pending and _started(self.run_dir(a, s), started)}
+                    queued = sum(1 for f2 in pending if not f2.cancelled()) - len(running)
+                    print(prog.line(running, len(rows), queued), file=sys.stderr, flush=True)
+                    last = time.time()
+                pending = {p for p in pending if not p.cancelled()}
+        if failed:
+            raise RuntimeError(f"{len(failed)} job(s) failed ({failed[0]}); re-run the same command to resume")
 
     def readout(self) -> str:
         """The paper's readout diagnostics over the arms (first training seed), matched queries."""
@@ -197,13 +331,47 @@ class Study:
             queries=self.cfg.readout_queries, progress=self.cfg.progress and sys.stderr.isatty()))
         return str(out)
 
-    def write(self, plan: dict, runs: list[dict]) -> dict:
+    def write(self, plan: dict, rows: dict) -> dict:
         from futureduet.studies.report import summarize_runs, write_report
 
-        result = {"plan": plan, "runs": runs, "summary": summarize_runs(runs, [a.name for a in self.arms], self.tasks)}
-        (self.root / "study.json").write_text(json.dumps(result, indent=2))
+        order = {a.name: i for i, a in enumerate(self.arms)}
+        runs = [rows[k] for k in sorted(rows, key=lambda k: (order[k[0]], k[1]))]
+        result = {"plan": plan, "runs": runs,
+                  "summary": summarize_runs(runs, [a.name for a in self.arms], self.tasks, self.cfg.eval_episodes)}
+        tmp = self.root / "study.json.tmp"
+        tmp.write_text(json.dumps(result, indent=2))
+        os.replace(tmp, self.root / "study.json")
         write_report(result, self.root)
         return result
+
+
+def _started(d: Path, since: float) -> bool:
+    """The job in `d` is running in this session (its status is newer than the session, not done)."""
+    st = d / "status.json"
+    try:
+        return st.stat().st_mtime >= since - 1 and json.loads(st.read_text()).get("stage") != "done"
+    except (OSError, json.JSONDecodeError):
+        return False  # not started, or being rewritten this instant
+
+
+def _job_init(threads: int) -> None:
+    """Job process: its own torch threads, and stop (SIGTERM: training checkpoints first) when the
+    study process dies, so a re-run never finds an orphan still writing the same run directory."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass  # not Linux: the lock still keeps a second process off a running job
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+def _job(cfg: StudyConfig, arm: str, seed: int) -> dict:
+    s = Study(dataclasses.replace(cfg, budget_hours=None))  # the parent already applied the budget
+    return s.run_arm(s.spec.arm(arm), seed)
 
 
 def deployed_cost(deployed: Path, runs: int = 10) -> dict:

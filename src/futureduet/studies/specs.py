@@ -29,6 +29,9 @@ class StudySpec:
     name: str
     description: str
     arms: tuple[Arm, ...]
+    # `--budget-hours` drops arms in this order when even one seed does not fit: the main
+    # comparison's two ends are kept longest.
+    drop_order: tuple[str, ...] = ()
 
     def arm(self, name: str) -> Arm:
         for a in self.arms:
@@ -54,6 +57,7 @@ WRIST = StudySpec(
         Arm("heavy-encoder", "the frozen teacher deployed as the wrist encoder, no wrist future target", "separate",
             "none", RGB, wrist_encoder="teacher"),
     ),
+    drop_order=("heavy-encoder", "separate-rgb", "separate", "unified"),
 )
 
 _MAIN = (("rgb", RGB), ("mask", ("rgb", "mask")), ("skeleton", ("rgb", "skeleton")),
@@ -69,6 +73,8 @@ FACTORIAL = StudySpec(
             "unified" if wrist == "unified" else "separate", "rgb" if wrist == "unified" else "latent", t)
         for wrist in ("unified", "separate") for name, t in _MAIN
     ),
+    drop_order=("unified-skeleton", "unified-mask", "separate-skeleton", "separate-mask", "unified-mask+skeleton",
+                "unified-rgb"),
 )
 
 STUDIES = {s.name: s for s in (WRIST, FACTORIAL)}
