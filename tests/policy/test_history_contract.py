@@ -109,3 +109,15 @@ def test_query_only_session_restarts_at_the_start_pose(tiny_policy):
     fresh.expect_query_only()
     np.testing.assert_array_equal(again, fresh.infer(obs(0, home))["actions"])  # noise restarted too
     assert not np.array_equal(first, again)
+
+
+def test_broker_without_observes_declares_its_queries_replan_steps_apart(tiny_policy):
+    from futureduet.policy import ActionChunkBroker
+
+    cfg = tiny_policy.config
+    session = tiny_policy.new_session()
+    broker = ActionChunkBroker(session, replan_steps=cfg.replan_steps, observe_between=False)
+    broker.reset()
+    for t in range(2 * cfg.replan_steps + 1):
+        broker.step(fake_policy_observation(cfg, seed=t))
+    assert session.episode_steps == 3 and session._history.picked_steps() == [0, 0, 8, 16]

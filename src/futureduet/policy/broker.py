@@ -12,10 +12,13 @@ robot loop) does it the same way:
         obs = env.step(action)
 
 `step` calls `policy.infer(obs)` when a new chunk is due and otherwise `policy.observe(obs)`, so
-the policy still records every frame in its episode history (the wrist pathway reads the last
-`wrist.history` frames at the control rate, not at the re-planning rate). With
-`observe_between=False` the broker skips those calls (for policies without `observe`, or to save
-round trips to a remote server at the cost of a sparser history).
+the policy still records every frame in its episode history (each frame is one control step;
+policy/history.py). With `observe_between=False` the broker skips those calls (for policies
+without `observe`, or to save round trips): an in-process `Policy` is then told that its queries
+are `replan_steps` apart (`expect_query_only`), which gives the exact training-time history when
+the broker's interval is the published `replan_steps` and `wrist.history_stride` is a multiple of it
+(docs/deployment.md, "History contract"). `RemotePolicy` has no such switch: its `reset` makes the
+server session exact, so over a websocket keep `observe_between=True`.
 
 Works with an in-process `Policy` and with anything that has `infer(obs) -> {"actions": (H, A)}`,
 e.g. openpi-client's `WebsocketClientPolicy` wrapped in `futureduet.policy.remote.RemotePolicy`.
@@ -52,6 +55,8 @@ class ActionChunkBroker:
         self._index = 0
         self.num_plans = 0
         self.policy.reset()
+        if not self.observe_between and hasattr(self.policy, "expect_query_only"):
+            self.policy.expect_query_only()  # only planning frames will reach it
 
     @property
     def needs_plan(self) -> bool:
