@@ -1,5 +1,7 @@
 """Window indices and validity masks at episode boundaries, derived from the config."""
 
+import dataclasses
+
 import numpy as np
 
 import futureduet
@@ -36,3 +38,24 @@ def test_masks_at_episode_end():
 def test_sample_index_covers_every_start():
     si = sample_index({3: 4, 1: 2})
     assert si.tolist() == [[1, 0], [1, 1], [3, 0], [3, 1], [3, 2], [3, 3]]
+
+
+def test_sampled_offsets_draw_every_folded_video_frame():
+    cfg = futureduet.get_config("tiny")  # stride 2, 4 video frames per latent frame
+    assert cfg.aux.offset_sampling == "sampled"  # the paper's behaviour is the default
+    s = WindowSpec.from_config(cfg)
+    assert s.future_choices == ((2, 4, 6, 8), (10, 12, 14, 16)) and s.samples_offsets
+    rng = np.random.default_rng(0)
+    draws = np.stack([s.draw_future_offsets(rng) for _ in range(400)])
+    assert set(draws[:, 0]) == {2, 4, 6, 8} and set(draws[:, 1]) == {10, 12, 14, 16}
+    assert s.raw_span(5)[1] == 5 + 16  # no draw reads past the window
+    fi, fv = s.future(30 - 12, 30, np.array([6, 12]))
+    assert fi.tolist() == [24, 29] and fv.tolist() == [True, False]  # t+12 = 30 is past the end
+
+
+def test_fixed_offsets_switch():
+    cfg = futureduet.get_config("tiny")
+    cfg = cfg.replace(aux=dataclasses.replace(cfg.aux, offset_sampling="fixed")).validate()
+    s = WindowSpec.from_config(cfg)
+    assert s.future_choices == ((8,), (16,)) and not s.samples_offsets
+    assert s.draw_future_offsets(np.random.default_rng(0)).tolist() == [8, 16] == list(cfg.future_offsets)

@@ -22,6 +22,7 @@ WristPathway = Literal["none", "unified", "separate"]
 WristTarget = Literal["none", "rgb", "latent"]
 WristEncoderKind = Literal["online", "teacher"]
 CodecKind = Literal["pixel", "wan_vae"]
+OffsetSampling = Literal["sampled", "fixed"]
 TeacherKind = Literal["vjepa2", "vjepa2_1", "tiny_vjepa2"]
 MAIN_TARGETS = ("rgb", "mask", "skeleton")
 
@@ -197,6 +198,11 @@ class AuxConfig:
     skeleton_channels: int = 1
     # Output map size (H, W) for masks and skeletons.
     map_size: tuple[int, int] = (128, 160)
+    # delta_k, the raw-frame offsets of the predicted maps (one per future latent frame k).
+    # "sampled" (the paper: maps "at sampled future offsets"): per training sample, one of the video
+    # frames latent frame k folds, drawn uniformly, and the decoder is told which (a learned slot
+    # embedding). "fixed": always the last frame it folds (FutureDuetConfig.future_offsets).
+    offset_sampling: OffsetSampling = "sampled"
     focal_tversky_alpha: float = 0.7  # weight of false negatives
     focal_tversky_beta: float = 0.3  # weight of false positives
     focal_tversky_gamma: float = 0.75
@@ -305,6 +311,19 @@ class FutureDuetConfig:
         return tuple(step * k for k in range(1, self.num_future_latent_frames + 1))
 
     @property
+    def future_offset_choices(self) -> tuple[tuple[int, ...], ...]:
+        """Per future latent frame k, the delta_k it may be supervised at: the raw offsets of the
+        video frames it folds ("sampled"), or only the last of them ("fixed")."""
+        s, tf = self.video_stride, self.codec.temporal_factor
+        every = tuple(tuple(s * (tf * k + j) for j in range(1, tf + 1)) for k in range(self.num_future_latent_frames))
+        return every if self.aux.offset_sampling == "sampled" else tuple(c[-1:] for c in every)
+
+    @property
+    def samples_offsets(self) -> bool:
+        """Batches carry the drawn delta_k (`aux_offsets`) and the decoder reads them."""
+        return self.has_dpt and self.aux.offset_sampling == "sampled"
+
+    @property
     def has_dpt(self) -> bool:
         return any(t in self.main_targets for t in ("mask", "skeleton"))
 
@@ -369,6 +388,8 @@ class FutureDuetConfig:
             errs.append(
                 f"wrist.num_views={self.wrist.num_views} but only {len(self.wrist_camera_keys)} wrist_camera_keys"
             )
+        if self.aux.offset_sampling not in ("sampled", "fixed"):
+            errs.append(f"aux.offset_sampling must be 'sampled' or 'fixed', got {self.aux.offset_sampling!r}")
         if self.has_dpt:
             n = self.video.num_layers
             bad_layers = [i for i in self.aux.dpt_layers if not -n <= i < n]
@@ -406,4 +427,9 @@ class FutureDuetConfig:
     def from_dict(cls, data: dict) -> FutureDuetConfig:
         from futureduet.configs.serialization import config_from_dict
 
+        aux = data.get("aux")
+        if isinstance(aux, dict) and "offset_sampling" not in aux:
+            # Saved before delta_k sampling existed: that model was trained with the fixed offsets
+            # (and has no offset embedding), so it loads and resumes as it was.
+            data = {**data, "aux": {**aux, "offset_sampling": "fixed"}}
         return config_from_dict(cls, data)

@@ -183,8 +183,13 @@ class WindowDataset(torch.utils.data.Dataset):
                                             for k in self._wrist_keys()])
             out["wrist_rgb_mask"] = torch.from_numpy(rv).unsqueeze(0).expand(c.wrist.num_views, -1).clone()
         if "masks" in self.targets or "skeletons" in self.targets:
-            fi, fv = spec.future(t, L)
+            # delta_k drawn per (seed, epoch, sample) when sampled, so a resumed run redraws the same.
+            rng = np.random.default_rng(hash((self.seed, epoch, index)) & 0x7FFFFFFFFFFFFFFF) if c.samples_offsets else None
+            off = spec.draw_future_offsets(rng)
+            fi, fv = spec.future(t, L, off)
             fv = torch.from_numpy(fv)
+            if c.samples_offsets:
+                out["aux_offsets"] = torch.from_numpy(off)
             if "masks" in self.targets:
                 out["aux_masks"] = self.cache.rows("masks", ep, fi).float()
                 out["aux_mask_valid"] = self.cache.rows("mask_valid", ep, fi) & fv[:, None]

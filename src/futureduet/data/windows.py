@@ -9,7 +9,7 @@ A window starting at raw frame t (every frame of every episode is a start, as in
 | actions | t .. t+H-1 (a_t moves frame t to t+1) | H = cfg.horizon |
 | main video | t, t+s, ..., t+H (s = cfg.video_stride) | cfg.num_video_frames |
 | video latents | frame 0 alone, then groups of codec.temporal_factor video frames | cfg.num_latent_frames |
-| masks / skeletons | t + delta_k, delta_k = cfg.future_offsets | K = cfg.num_future_latent_frames |
+| masks / skeletons | t + delta_k, delta_k drawn from cfg.future_offset_choices[k] | K = cfg.num_future_latent_frames |
 | wrist history | t-(T-1)s', ..., t-s', t (T = wrist.history, s' = wrist.history_stride) | T |
 | wrist teacher clip | t + c, t + 2c, ..., c = H // teacher.frames_per_clip | teacher.frames_per_clip |
 | wrist RGB target | t + r, ..., r = H // wrist.rgb_target_frames | wrist.rgb_target_frames |
@@ -18,6 +18,11 @@ Frames past the episode end are padded with the last frame (LeRobot's clamped in
 invalid; frames before the start (wrist history) repeat frame 0 and need no mask (the robot was
 standing still). A latent frame, teacher tubelet or mask target is valid only if every raw frame it
 is made from is real, so the model never learns to predict padding.
+
+delta_k: with `aux.offset_sampling sampled` (the default, as the paper) each sample draws, per
+future latent frame k, one of the video frames that latent frame folds (`draw_future_offsets`,
+seeded per sample by the dataset); with `fixed` it is always the last one. Masks and skeletons are
+cached per frame, so every offset either setting can draw is in the cache.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ class WindowSpec:
     video_offsets: tuple[int, ...]
     temporal_factor: int
     future_offsets: tuple[int, ...]
+    future_choices: tuple[tuple[int, ...], ...]
     wrist_history: int
     teacher_offsets: tuple[int, ...]
     teacher_tubelet: int
@@ -51,6 +57,7 @@ class WindowSpec:
             video_offsets=tuple(range(0, h + 1, cfg.video_stride)),
             temporal_factor=cfg.codec.temporal_factor,
             future_offsets=tuple(cfg.future_offsets),
+            future_choices=tuple(cfg.future_offset_choices),
             wrist_history=cfg.wrist.history,
             wrist_history_stride=int(getattr(cfg.wrist, "history_stride", 1)),
             teacher_offsets=tuple(c * j for j in range(1, t_cfg.frames_per_clip + 1)),
@@ -84,9 +91,21 @@ class WindowSpec:
         ]
         return np.array([g.all() for g in groups])
 
-    def future(self, t: int, length: int):
-        """(indices (K,), valid (K,)) of the mask/skeleton target frames."""
-        return self._future(t, self.future_offsets, length)
+    @property
+    def samples_offsets(self) -> bool:
+        return any(len(c) > 1 for c in self.future_choices)
+
+    def draw_future_offsets(self, rng: np.random.Generator | None) -> np.ndarray:
+        """(K,) int64 delta_k: one draw per future latent frame from its choices (None: the fixed,
+        last offsets)."""
+        if rng is None or not self.samples_offsets:
+            return np.asarray(self.future_offsets, dtype=np.int64)
+        return np.array([c[int(rng.integers(len(c)))] for c in self.future_choices], dtype=np.int64)
+
+    def future(self, t: int, length: int, offsets=None):
+        """(indices (K,), valid (K,)) of the mask/skeleton target frames at delta_k = offsets
+        (default: the fixed offsets)."""
+        return self._future(t, self.future_offsets if offsets is None else offsets, length)
 
     def wrist_history_indices(self, t: int) -> np.ndarray:
         s = self.wrist_history_stride

@@ -6,6 +6,9 @@ the wrist tiles are cut away first: the targets are maps of the main camera) bec
 at the main view's token grid (h', w'), projected and resampled to four scales (x4, x2, x1, x0.5), as in DPT.
 Fusion: residual conv units merge the scales coarse to fine. Heads predict, for every future
 latent frame k, interaction masks and skeleton maps at the raw offset delta_k, at `aux.map_size`.
+With sampled offsets a latent frame folds several candidate frames, so the decoder is told which
+one is asked for: a learned embedding of the slot (which of the folded video frames) is added to
+the fused features before the heads.
 The decoder shares its features across both heads, so both losses shape the same VideoDiT features.
 
 Legend: B batch, K future latent frames, D VideoDiT width, h'/w' token grid, C_m/C_s map channels.
@@ -71,7 +74,7 @@ class Reassemble(nn.Module):
 class DPTDecoder(nn.Module):
     SCALES = (4.0, 2.0, 1.0, 0.5)
 
-    def __init__(self, cfg: AuxConfig, in_dim: int, with_mask: bool, with_skeleton: bool):
+    def __init__(self, cfg: AuxConfig, in_dim: int, with_mask: bool, with_skeleton: bool, offset_slots: int = 0):
         super().__init__()
         n = len(cfg.dpt_layers)
         scales = self.SCALES[-n:] if n <= 4 else (4.0,) * (n - 3) + self.SCALES[1:]
@@ -83,9 +86,18 @@ class DPTDecoder(nn.Module):
         self.fusion = nn.ModuleList(FusionBlock(f, with_skip=i < n - 1) for i in range(n))
         self.mask_head = _head(f, cfg.mask_channels) if with_mask else None
         self.skeleton_head = _head(f, cfg.skeleton_channels) if with_skeleton else None
+        self.offset_embed = None
+        if offset_slots:
+            # Zero init: training starts from the offset-blind decoder; the gradient still reaches it.
+            self.offset_embed = nn.Embedding(offset_slots, f)
+            nn.init.zeros_(self.offset_embed.weight)
 
-    def forward(self, features: list[torch.Tensor], frames: int, grid: tuple[int, int]) -> dict[str, torch.Tensor]:
-        """features: per selected block, future tokens (B, K*h'*w', D) -> logits (B, K, C, H_m, W_m)."""
+    def forward(self, features: list[torch.Tensor], frames: int, grid: tuple[int, int],
+                slots: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """features: per selected block, future tokens (B, K*h'*w', D); slots: (B, K) which folded
+        frame each map is asked for (sampled offsets only) -> logits (B, K, C, H_m, W_m)."""
+        if (slots is None) != (self.offset_embed is None):
+            raise ValueError("the DPT decoder needs offset slots exactly when it samples offsets (aux.offset_sampling)")
         maps = [
             self.reassemble[i](rearrange(x, "b (k h w) d -> (b k) d h w", k=frames, h=grid[0], w=grid[1]))
             for i, x in enumerate(features)
@@ -96,6 +108,8 @@ class DPTDecoder(nn.Module):
             final = tuple(min(2 * s, m) for s, m in zip(maps[0].shape[-2:], self.map_size))
             size = maps[i - 1].shape[-2:] if i > 0 else final
             x = self.fusion[i](maps[i] if x is None else x, None if x is None else maps[i], size)
+        if slots is not None:
+            x = x + self.offset_embed(slots.flatten()).to(x.dtype)[:, :, None, None]  # (B*K, f, 1, 1)
         out = {}
         for name, head in (("mask", self.mask_head), ("skeleton", self.skeleton_head)):
             if head is not None:

@@ -37,6 +37,10 @@ def fake_batch(c: FutureDuetConfig, batch_size: int, seed: int = 0) -> dict[str,
             out[key] = _rect_masks(g, shape)
         elif key == "aux_skeletons":
             out[key] = _rect_masks(g, shape) * 0.9
+        elif key == "aux_offsets":
+            choices = torch.tensor(c.future_offset_choices)  # (K, T)
+            pick = torch.randint(0, choices.shape[1], shape, generator=g)
+            out[key] = choices.expand(shape[0], -1, -1).gather(2, pick.unsqueeze(-1)).squeeze(-1)
         else:
             out[key] = torch.randn(shape, generator=g)
     # Exercise the padding paths: the last sample ends inside the window.

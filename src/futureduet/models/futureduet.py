@@ -83,7 +83,10 @@ class FutureDuet(CheckpointMixin, nn.Module):
                 w.num_views, tokens, width,
             )
         if cfg.has_dpt:
-            self.dpt_decoder = DPTDecoder(cfg.aux, v.inner_dim, "mask" in cfg.main_targets, "skeleton" in cfg.main_targets)
+            slots = cfg.codec.temporal_factor if cfg.samples_offsets else 0
+            self.dpt_decoder = DPTDecoder(
+                cfg.aux, v.inner_dim, "mask" in cfg.main_targets, "skeleton" in cfg.main_targets, slots
+            )
         n = v.num_layers
         self._task_layer = cfg.adapters.task_feature_layer % n
         self._dpt_layers = tuple(i % n for i in cfg.aux.dpt_layers) if cfg.has_dpt else ()
@@ -201,6 +204,17 @@ class FutureDuet(CheckpointMixin, nn.Module):
             return torch.ones(hw[0] // ph * hw[1] // pw, dtype=torch.bool)
         return main_region_mask(c.main_image_size, c.wrist.num_views, c.codec.spatial_factor * ph).flatten()
 
+    def _offset_slots(self, offsets: torch.Tensor) -> torch.Tensor:
+        """delta_k (B, K) raw-frame offsets -> (B, K) slot: which of latent frame k's folded frames."""
+        if offsets.dtype.is_floating_point or offsets.dtype == torch.bool:
+            raise TypeError(f"batch['aux_offsets'] must be an integer tensor of delta_k, got {offsets.dtype}")
+        choices = torch.tensor(self.cfg.future_offset_choices, device=offsets.device)  # (K, T)
+        hit = offsets.unsqueeze(-1) == choices  # (B, K, T)
+        if not bool(hit.any(-1).all()):
+            raise ValueError(f"batch['aux_offsets'] holds offsets outside the choices per future latent frame "
+                             f"{self.cfg.future_offset_choices}: {offsets.tolist()}")
+        return hit.int().argmax(-1)
+
     def _main_view_features(self, feats: list[torch.Tensor], frames: int):
         """Future tokens of the main view only, and their grid: the cached masks and skeletons cover
         the main camera, so with tiled (unified) views the wrist tiles must not reach the decoder."""
@@ -255,7 +269,8 @@ class FutureDuet(CheckpointMixin, nn.Module):
         }
         if self.dpt_decoder is not None:
             feats, grid = self._main_view_features(feats, fut.shape[2])
-            out["maps"] = self.dpt_decoder(feats, fut.shape[2], grid)
+            slots = self._offset_slots(batch["aux_offsets"]) if c.samples_offsets else None
+            out["maps"] = self.dpt_decoder(feats, fut.shape[2], grid, slots)
         if self.wrist_predictor is not None:
             # sg[S_task]: the wrist objective must not update the main stream through its conditioning.
             out["wrist_pred"] = self.wrist_predictor(h_w, s_task.detach())

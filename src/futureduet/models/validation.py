@@ -59,6 +59,8 @@ def batch_shapes(c: FutureDuetConfig) -> dict[str, tuple]:
     if "skeleton" in c.main_targets:
         s["aux_skeletons"] = (None, k, c.aux.skeleton_channels, *c.aux.map_size)
         s["aux_skeleton_valid"] = (None, k)
+    if c.samples_offsets:
+        s["aux_offsets"] = (None, k)  # delta_k drawn per sample (int64)
     return s
 
 
