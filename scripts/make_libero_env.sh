@@ -14,7 +14,9 @@
 #     dm-tree, websockets, msgpack, typing_extensions;
 #   - this repository with --no-deps, for the `futureduet-libero-eval` script and the torch-free
 #     `futureduet.eval.libero` client module;
-#   - pytest, for the smoke test tests/eval_clients/test_libero_smoke.py.
+#   - pytest. The LIBERO test is tests/eval_clients/test_eval_libero.py (marker `libero`): run from
+#     the main venv, it drives this venv's `futureduet-libero-eval` against a served checkpoint and
+#     is skipped until this venv exists.
 #
 # Environment: LIBERO_VENV (default .venv-libero), PYTHON (default python3.11).
 set -euo pipefail
