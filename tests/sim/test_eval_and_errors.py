@@ -76,7 +76,8 @@ def test_one_process_evaluates_each_policy_it_is_given(tmp_path):
     assert pb is not pa and mb["checkpoint"] != ma["checkpoint"]
     # Training's periodic eval re-exports to the same directory: new weights, new model.
     time.sleep(0.01)
-    shutil.copy(a / "model.safetensors", b / "model.safetensors")
+    for name in ("model.safetensors", "meta.json"):  # an export rewrites the weights and their sha256
+        shutil.copy(a / name, b / name)
     pb2, _ = worker_policy(str(b))
     assert pb2 is not pb
     wa = next(iter(pa.model.state_dict().values()))
