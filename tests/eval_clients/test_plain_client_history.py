@@ -55,6 +55,7 @@ def _run(make_step, reset_each_episode):
             obs = env.step(np.asarray(step(obs), np.float32)).obs
 
 
+@pytest.mark.slow
 def test_plain_openpi_client_gets_the_exact_history(mw_policy, monkeypatch):
     from openpi_client.action_chunk_broker import ActionChunkBroker as OpenpiBroker
     from openpi_client.websocket_client_policy import WebsocketClientPolicy

@@ -1,10 +1,12 @@
 """A tiny FutureDuet overfits one fixed batch (fixed noise draws): the loss falls by 10x."""
 
+import pytest
 import torch
 
 import futureduet as fd
 
 
+@pytest.mark.slow
 def test_tiny_overfits_one_batch():
     torch.manual_seed(0)
     cfg = fd.get_config("tiny")

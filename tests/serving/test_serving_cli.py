@@ -44,6 +44,7 @@ def _wait_ready(proc, timeout=120.0) -> str:
     pytest.fail("server did not become ready:\n" + "".join(lines))
 
 
+@pytest.mark.slow
 def test_serve_process_round_trip_and_sigterm(tiny_checkpoint, tiny_policy):
     proc = _start(tiny_checkpoint, "--api-key", "k1")
     try:

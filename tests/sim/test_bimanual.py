@@ -1,11 +1,13 @@
 """One bimanual task: the scripted expert succeeds, with both wrist views and 14-D actions."""
 
 import numpy as np
+import pytest
 
 from futureduet.sim.rollout import ExpertPolicy, make_env, run_episode
 from futureduet.sim.suites import get_suite
 
 
+@pytest.mark.slow
 def test_two_arm_peg_in_hole_expert_succeeds():
     suite = get_suite("bimanual")
     env = make_env(suite, suite.task("two-arm-peg-in-hole"), "randomized", 64)
@@ -20,6 +22,7 @@ def test_two_arm_peg_in_hole_expert_succeeds():
     env.close()
 
 
+@pytest.mark.slow
 def test_two_arm_handover_expert_succeeds():
     suite = get_suite("bimanual")
     task = suite.task("two-arm-handover")
@@ -31,6 +34,7 @@ def test_two_arm_handover_expert_succeeds():
         env.close()
 
 
+@pytest.mark.slow
 def test_robosuite_episodes_depend_on_their_seed_only():
     # robosuite draws placements and object geometry from its own Generator: the same seed must
     # give the same scene in a fresh env and after other episodes, and a new seed a new scene.

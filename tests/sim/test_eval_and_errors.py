@@ -10,6 +10,7 @@ import torch
 from futureduet.sim.suites import UnknownNameError, get_suite
 
 
+@pytest.mark.slow
 def test_eval_expert_on_mw_quick(tmp_path):
     from futureduet.eval.sim_eval import EvalConfig, run_eval
 

@@ -38,6 +38,7 @@ def _eval(tmp_path, name, **kw):
     return run_eval(EvalConfig(**{**base, **kw}))
 
 
+@pytest.mark.slow
 def test_results_carry_interval_counts_and_seeds(tmp_path):
     summary = _eval(tmp_path, "a", seed=1_000_100)
     saved = json.loads((tmp_path / "a" / "results.json").read_text())
@@ -50,6 +51,7 @@ def test_results_carry_interval_counts_and_seeds(tmp_path):
     assert summary["episodes_per_task"] == 2
 
 
+@pytest.mark.slow
 def test_seeds_from_replays_the_same_seeds_and_refuses_other_tasks(tmp_path):
     _eval(tmp_path, "a", seed=1_000_200, episodes=2)
     first = tmp_path / "a" / "results.json"

@@ -15,6 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.mark.parametrize("args", [["--config", "tiny"], ["--config", "paper-robotwin", "--miniature",
                                                            "--gradient-checkpointing"],
                                   ["--config", "paper-libero", "--miniature"]], ids=["tiny", "robotwin", "libero"])
+@pytest.mark.slow
 def test_bench_train_json(tmp_path, args):
     out = tmp_path / f"train_{args[1]}.json"
     assert main([*args, "--out", str(out), "--batch-size", "1", "--steps", "1", "--warmup", "0"]) == 0

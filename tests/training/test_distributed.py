@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from training_helpers import train_args
 
 from futureduet.training.observe import read_metrics
@@ -12,6 +13,7 @@ from futureduet.training.observe import read_metrics
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.slow
 def test_two_process_gloo(tmp_path):
     run = tmp_path / "ddp"
     cmd = [sys.executable, "-m", "accelerate.commands.launch", "--config_file",

@@ -17,6 +17,7 @@ from futureduet.training.faults import BadStepGuard, NonFiniteLoss
 from futureduet.training.observe import read_metrics
 
 
+@pytest.mark.slow
 def test_killed_checkpoint_write_keeps_previous(tmp_path):
     run = tmp_path / "r"
     assert main(train_args(run, "--steps", 4, "--stop-at", 2, "--save-every", 2)) == 0
@@ -124,6 +125,7 @@ def test_nan_run_stops_and_keeps_last_good_checkpoint(tmp_path, monkeypatch, cap
     assert [r["step"] for r in read_metrics(run)] == [1, 2]
 
 
+@pytest.mark.slow
 def test_sigint_saves_a_checkpoint(tmp_path):
     run = tmp_path / "r"
     script = textwrap.dedent(f"""

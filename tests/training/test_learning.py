@@ -2,6 +2,7 @@
 
 import statistics
 
+import pytest
 import torch
 from safetensors.torch import load_file
 from training_helpers import train_args
@@ -19,6 +20,7 @@ def _act_loss(model, batch, draws=6) -> float:
                                for d in range(draws))
 
 
+@pytest.mark.slow
 def test_action_loss_falls(tmp_path):
     run = tmp_path / "r"
     # One fixed batch (fake_pool 1) at lr 3e-3: 30 steps fit it visibly on CPU.
@@ -65,6 +67,7 @@ def test_overrides_reach_the_model_config(tmp_path):
     assert cfg.model.wrist.teacher.pretrained_path == "/x/teacher"
 
 
+@pytest.mark.slow
 def test_periodic_eval_logs_success(tmp_path):
     run = tmp_path / "r"
     assert main(train_args(run, "--steps", 2, "--eval-every", 1, "--eval-episodes", 1, "--eval-tasks",

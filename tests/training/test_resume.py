@@ -13,6 +13,7 @@ from futureduet.training.observe import read_metrics
 TERMS = ("total", "act", "rgb", "mask", "skeleton", "wrist")
 
 
+@pytest.mark.slow
 def test_resume_equals_uninterrupted(tmp_path):
     full, split = tmp_path / "full", tmp_path / "split"
     assert main(train_args(full, "--steps", 8, "--save-every", 4)) == 0
