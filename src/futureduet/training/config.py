@@ -95,9 +95,9 @@ class TrainConfig:
             errs.append("--data and --cache go together (leave both out to train on fake batches)")
         if self.data is not None and not Path(self.data).is_dir():
             errs.append(f"--data {self.data}: not a directory")
-        if self.cache is not None and not Path(self.cache).is_dir():
         if Path(self.out).exists() and not Path(self.out).is_dir():
             errs.append(f"--out {self.out}: exists and is not a directory (the run directory)")
+        if self.cache is not None and not Path(self.cache).is_dir():
             errs.append(f"--cache {self.cache}: not a directory (build it with `futureduet cache`)")
         if errs:
             raise ConfigError("invalid training config:\n  - " + "\n  - ".join(errs))
@@ -131,8 +131,8 @@ class TrainConfig:
 
 
 # Fields that may change between a run and its resumption without changing what is computed.
-RESUMABLE_CHANGES = frozenset({
 # `out` is where the run lives, not a setting: a copied or moved run directory resumes.
+RESUMABLE_CHANGES = frozenset({
     "out", "stop_at", "resume", "progress", "tensorboard", "wandb", "wandb_project", "eval_every", "eval_episodes",
     "eval_workers", "eval_suite", "eval_tasks", "num_workers", "threads", "save_every", "keep_last", "log_every",
     "export_deployed", "max_bad_steps",
