@@ -17,7 +17,10 @@ Memory switches for the paper presets (`scripts/gpu_bench.sh` runs them on a CUD
 from __future__ import annotations
 
 import argparse
+import contextlib
+import itertools
 import json
+import os
 import platform
 import resource
 import statistics
@@ -55,79 +58,198 @@ def _count_flops(wrapper, batch) -> int | None:
         return None
 
 
-def run(a) -> dict:
-    from accelerate import Accelerator
-
-    from futureduet.configs.presets import miniature
-    from futureduet.targets.config_args import load_config
+def _arm(cfg, a, acc, dev, precision: str, compiled: bool):
+    """One model + optimiser + step function. The first arm goes through `acc` exactly as
+    `futureduet train` does; the eager-fp32 reference arm (--compare-eager-fp32) is today's plain
+    path: the same weights, no autocast, no compile."""
     from futureduet.training.optim import build_optimizer
     from futureduet.training.trainer import LossModule, freeze_frozen_parts
 
-    cfg = load_config(a.config, a.set)
-    if a.miniature:
-        cfg = miniature(cfg)
-    mp = a.mixed_precision if a.mixed_precision != "auto" else (
-        "bf16" if torch.cuda.is_available() and torch.cuda.is_bf16_supported() else "no")
-    acc = Accelerator(mixed_precision=mp, cpu=a.device == "cpu")
     torch.manual_seed(0)
     model = cfg.create_model()
     frozen = freeze_frozen_parts(model)
     model.gradient_checkpointing = a.gradient_checkpointing
-    counts = {"total": sum(p.numel() for p in model.parameters()),
-              "trainable": sum(p.numel() for p in model.parameters() if p.requires_grad)}
     opt_cfg = argparse.Namespace(lr=1e-4, betas=(0.9, 0.95), weight_decay=0.01, optimizer=a.optimizer)
     wrapper = LossModule(model).train()
     optimizer = build_optimizer(model, opt_cfg)
-    if acc.distributed_type.value == "DEEPSPEED":
-        acc.state.deepspeed_plugin.deepspeed_config["train_micro_batch_size_per_gpu"] = a.batch_size
-    wrapper, optimizer = acc.prepare(wrapper, optimizer)
-    dev = acc.device
-    batch = {k: v.to(dev) for k, v in cfg.fake_batch(a.batch_size, seed=0).items()}
-    cuda = dev.type == "cuda"
-    sync = torch.cuda.synchronize if cuda else (lambda: None)
-    trainable = [p for p in wrapper.parameters() if p.requires_grad]
+    if acc is not None:
+        wrapper, optimizer = acc.prepare(wrapper, optimizer)
+    if compiled:
+        wrapper = torch.compile(wrapper, dynamic=False)
+    trainable = [p for p in model.parameters() if p.requires_grad]
+    autocast = acc.autocast if acc is not None else contextlib.nullcontext
+    backward = acc.backward if acc is not None else (lambda loss: loss.backward())
+    clip = acc.clip_grad_norm_ if acc is not None else torch.nn.utils.clip_grad_norm_
 
-    def step(i: int) -> None:
-        with acc.autocast():
+    def step(batch, i: int) -> None:
+        with autocast():
             losses = wrapper(batch, generator=torch.Generator().manual_seed(i))
-        acc.backward(losses["total"])
-        acc.clip_grad_norm_(trainable, 1.0)
+        backward(losses["total"])
+        clip(trainable, 1.0)
         optimizer.step()
         optimizer.zero_grad(set_to_none=True)
 
+    return {"model": model, "wrapper": wrapper, "optimizer": optimizer, "step": step, "frozen": frozen,
+            "precision": precision, "compiled": compiled, "autocast": autocast}
+
+
+def _time_arms(arms: dict, batch, warmup: int, steps: int, sync) -> dict[str, list[float]]:
+    """Step times per arm, the arms interleaved step by step so drifting load hits all alike."""
+    times = {name: [] for name in arms}
+    for i in range(warmup + steps):
+        for name, arm in arms.items():
+            sync()
+            t = time.perf_counter()
+            arm["step"](batch, i)
+            sync()
+            if i >= warmup:
+                times[name].append(time.perf_counter() - t)
+    return times
+
+
+def _real_loop(cfg, a) -> dict:
+    """Step times of the real `futureduet train` loop on --data/--cache (everything a run pays per
+    step: loader, logging, digests, EMA, guard), from the gaps between loop iterations; the last
+    step (which saves a checkpoint) and --warmup steps are left out."""
+    import tempfile
+
+    from futureduet.training.config import TrainConfig
+    from futureduet.training.trainer import train
+
+    marks: list[float] = []
+    with tempfile.TemporaryDirectory(prefix="bench_train_") as tmp:
+        tc = TrainConfig(model=cfg, data=a.data, cache=a.cache, out=str(Path(tmp) / "run"),
+                         steps=a.warmup + a.steps + 1, batch_size=a.batch_size, save_every=10**9,
+                         export_deployed=False, progress=False, mixed_precision=a.mixed_precision,
+                         num_workers=a.num_workers, seed=0)
+        code = train(tc, on_step=lambda s: marks.append(time.perf_counter()))
+        if code != 0:
+            raise RuntimeError(f"bench train --data: the training loop exited with code {code}")
+    gaps = [t1 - t0 for t0, t1 in itertools.pairwise(marks)][a.warmup:]
+    return {"step_time_s": statistics.median(gaps), "step_time_s_all": gaps, "num_workers": a.num_workers,
+            "samples_per_s": a.batch_size / statistics.median(gaps), "data": a.data, "cache": a.cache}
+
+
+def _probe_shapes(cfg, model, batch_size: int) -> list[tuple[int, int, int]]:
+    from futureduet.bench.peaks import model_gemm_shapes
+
+    lat = cfg.fake_batch(1, seed=0)["video_latents"]
+    _, ph, pw = cfg.video.patch_size
+    tokens = batch_size * lat.shape[2] * (lat.shape[3] // ph) * (lat.shape[4] // pw)
+    return model_gemm_shapes(model.video_dit, tokens)
+
+
+def run(a) -> dict:
+    from accelerate import Accelerator
+
+    from futureduet.configs.presets import miniature
+    from futureduet.targets.config_args import load_config, with_teacher
+    from futureduet.training.trainer import resolve_precision
+
+    if (a.data is None) != (a.cache is None):
+        raise ValueError("--data and --cache go together (the real loop reads the dataset's target cache)")
+    cfg = with_teacher(load_config(a.config, a.set), a.teacher)
+    if a.miniature:
+        cfg = miniature(cfg)
+    cuda_dev = a.device != "cpu" and torch.cuda.is_available()
+    mp, mp_why = resolve_precision(a.mixed_precision, cfg, cuda=cuda_dev)
+    if int(os.environ.get("WORLD_SIZE", "1")) == 1:
+        # Accelerate keeps its precision in a process-wide singleton; a second bench in the same
+        # process (tests call main() several times) may ask for another one.
+        from accelerate.state import AcceleratorState
+
+        AcceleratorState._reset_state(True)
+    acc = Accelerator(mixed_precision=mp, cpu=a.device == "cpu")
+    if a.compare_eager_fp32 and acc.num_processes > 1:
+        raise ValueError("--compare-eager-fp32 times two arms in one process: run it without accelerate launch")
+    if a.compile and acc.num_processes > 1:
+        raise ValueError("--compile is for one process")
+    if a.data and acc.num_processes > 1:
+        raise ValueError("--data times the one-process loop: run it without accelerate launch")
+    if acc.distributed_type.value == "DEEPSPEED":
+        acc.state.deepspeed_plugin.deepspeed_config["train_micro_batch_size_per_gpu"] = a.batch_size
+    dev = acc.device
+    arms = {"run": _arm(cfg, a, acc, dev, mp, a.compile)}
+    if a.compare_eager_fp32:
+        arms["eager_fp32"] = _arm(cfg, a, None, dev, "no", False)
+    model = arms["run"]["model"]
+    counts = {"total": sum(p.numel() for p in model.parameters()),
+              "trainable": sum(p.numel() for p in model.parameters() if p.requires_grad)}
+    batch = {k: v.to(dev) for k, v in cfg.fake_batch(a.batch_size, seed=0).items()}
+    cuda = dev.type == "cuda"
+    sync = torch.cuda.synchronize if cuda else (lambda: None)
     if cuda:
         torch.cuda.reset_peak_memory_stats()
-    times = []
-    for i in range(a.warmup + a.steps):
-        sync()
-        t = time.perf_counter()
-        step(i)
-        sync()
-        if i >= a.warmup:
-            times.append(time.perf_counter() - t)
-    step_s = statistics.median(times)
+    load_before = list(os.getloadavg())
+    t_first = time.perf_counter()
+    arms["run"]["step"](batch, 0)  # compile (if any) happens here; its cost is reported, not timed
+    first_step_s = time.perf_counter() - t_first
+    times = _time_arms(arms, batch, a.warmup, a.steps, sync)
+    step_s = statistics.median(times["run"])
     peak = torch.cuda.max_memory_allocated() / 2**30 if cuda else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     flops = None
     if not a.no_flops:
-        with acc.autocast():
-            flops = _count_flops(wrapper, batch)
-        optimizer.zero_grad(set_to_none=True)
+        ref = arms["run"]
+        # FlopCounterMode sees only eager ops: a compiled arm is counted through its eager twin.
+        counted = ref["wrapper"] if not a.compile else LossModuleOf(model)
+        with ref["autocast"]():
+            flops = _count_flops(counted, batch)
+        ref["optimizer"].zero_grad(set_to_none=True)
     world = acc.num_processes
-    peak_tf = _peak_tflops(str(dev), a.peak_tflops)
     achieved = flops / step_s / 1e12 if flops else None
-    return {
+    probe = None
+    if cuda:
+        peak_tf, mfu_basis = _peak_tflops(str(dev), a.peak_tflops), "data-sheet bf16 peak"
+    elif a.peak_tflops:
+        peak_tf, mfu_basis = a.peak_tflops, "--peak-tflops"
+    elif a.no_probe:
+        peak_tf, mfu_basis = None, None
+    else:
+        from futureduet.bench.peaks import probe as gemm_probe
+
+        threads = tuple(dict.fromkeys((torch.get_num_threads(), os.cpu_count() or 1)))
+        probe = gemm_probe(_probe_shapes(cfg, model, a.batch_size), threads)
+        key = "bf16" if mp == "bf16" else "fp32"
+        peak_tf = probe["peak_gflops"][torch.get_num_threads()][key] / 1e3
+        mfu_basis = f"measured {key} GEMM peak at {torch.get_num_threads()} thread(s) (bench/peaks.py)"
+    result = {
         "config": cfg.name, "miniature": a.miniature, "device": str(dev),
         "device_name": torch.cuda.get_device_name() if cuda else platform.processor() or platform.machine(),
         "threads": torch.get_num_threads(), "engine": acc.distributed_type.value, "processes": world,
-        "mixed_precision": mp, "gradient_checkpointing": a.gradient_checkpointing, "optimizer": a.optimizer,
+        "mixed_precision": mp, "mixed_precision_reason": mp_why, "compiled": a.compile,
+        "gradient_checkpointing": a.gradient_checkpointing, "optimizer": a.optimizer,
         "batch_size_per_process": a.batch_size, "steps_timed": a.steps, "warmup": a.warmup,
-        "step_time_s": step_s, "step_time_s_all": times, "samples_per_s": a.batch_size * world / step_s,
+        "first_step_s": first_step_s,
+        "step_time_s": step_s, "step_time_s_all": times["run"], "samples_per_s": a.batch_size * world / step_s,
         "peak_memory_gib": peak, "peak_memory_kind": "cuda_max_allocated" if cuda else "process_peak_rss",
-        "params": counts, "frozen": frozen, "flops_per_step_per_process": flops,
-        "achieved_tflops_per_process": achieved, "peak_tflops": peak_tf,
-        "mfu": achieved / peak_tf if achieved and peak_tf else None,
+        "params": counts, "frozen": arms["run"]["frozen"], "flops_per_step_per_process": flops,
+        "achieved_tflops_per_process": achieved, "peak_tflops": peak_tf, "mfu_basis": mfu_basis,
+        "mfu": achieved / peak_tf if achieved and peak_tf else None, "gemm_probe": probe,
+        "loadavg_before": load_before, "loadavg_after": list(os.getloadavg()),
         "torch": torch.__version__, "python": platform.python_version(),
     }
+    if a.compare_eager_fp32:
+        ref_s = statistics.median(times["eager_fp32"])
+        result["eager_fp32"] = {"step_time_s": ref_s, "step_time_s_all": times["eager_fp32"],
+                                "samples_per_s": a.batch_size / ref_s}
+        result["speedup_vs_eager_fp32"] = ref_s / step_s
+    if a.data:
+        del arms, batch
+        result["real_loop"] = _real_loop(cfg, a)
+        result["real_loop"]["over_fake_batch_step"] = result["real_loop"]["step_time_s"] / step_s
+        result["loadavg_after"] = list(os.getloadavg())
+    return result
+
+
+class LossModuleOf(torch.nn.Module):
+    """An uncompiled loss forward over `model` (for the FLOP count of a compiled arm)."""
+
+    def __init__(self, model):
+        super().__init__()
+        self.model = model
+
+    def forward(self, batch, generator=None):
+        return self.model.compute_loss(batch, generator=generator)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -147,6 +269,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-flops", action="store_true", help="skip the FLOP-counting step")
     p.add_argument("--threads", type=int, default=1,
                    help="torch CPU threads (default 1: see training/cli.py on spin-waiting with tiny models)")
+    p.add_argument("--compile", action="store_true", help="torch.compile the loss module (inductor)")
+    p.add_argument("--compare-eager-fp32", action="store_true",
+                   help="also time today's eager fp32 step, interleaved in this run, and report the speed-up")
+    p.add_argument("--data", default=None, help="LeRobot dataset: also time the real training loop on it")
+    p.add_argument("--cache", default=None, help="target cache of --data (`futureduet cache`)")
+    p.add_argument("--teacher", default=None, help="the wrist teacher the cache was built with (as `train --teacher`)")
+    p.add_argument("--num-workers", type=int, default=2, help="loader workers of the real loop (--data)")
+    p.add_argument("--no-probe", action="store_true", help="skip the GEMM probe (CPU MFU then stays empty)")
     return p
 
 

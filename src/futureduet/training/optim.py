@@ -31,7 +31,10 @@ def build_optimizer(model, cfg) -> torch.optim.Optimizer:
         except ImportError:
             raise ValueError("--optimizer adamw8bit needs bitsandbytes (`pip install bitsandbytes`, CUDA only)") from None
         return bnb.optim.AdamW8bit(params, **kw)
-    # foreach is the fast path on CPU and GPU; fused needs every param on CUDA.
+    # Without CUDA, the fused CPU kernel: on tiny it takes the step from 32 to 7 ms (one kernel per
+    # parameter instead of a dozen; docs/performance.md). The CUDA path keeps torch's default.
+    if not torch.cuda.is_available() and all(p.device.type == "cpu" for p in params):
+        kw["fused"] = True
     return torch.optim.AdamW(params, **kw)
 
 

@@ -62,18 +62,47 @@ def freeze_frozen_parts(model) -> list[str]:
     return names
 
 
-def _mixed_precision(cfg: TrainConfig) -> str | None:
-    if cfg.mixed_precision != "auto":
-        return cfg.mixed_precision
+# Below this VideoDiT width bf16 autocast does not pay on a CPU even with AMX: the matmuls are a
+# small share of a tiny step, and the casts around them plus bf16 attention backward cost more
+# than they save (tiny: 2.8x SLOWER in bf16; docs/performance.md has the measurement).
+CPU_BF16_MIN_WIDTH = 1024
+
+
+def resolve_precision(requested: str, model_cfg, cuda: bool | None = None) -> tuple[str, str]:
+    """(Accelerate mixed_precision, why) for `--mixed-precision requested` on this machine.
+
+    auto: bf16 on a CUDA device that supports it; on a CPU, bf16 where it computes bf16 natively
+    (AMX or AVX512-BF16) and the model is wide enough to gain from it; else fp32 ('no')."""
+    if requested != "auto":
+        return requested, "asked"
+    cuda = torch.cuda.is_available() if cuda is None else cuda
+    if cuda:
+        ok = torch.cuda.is_bf16_supported()
+        return ("bf16", "auto: CUDA supports bf16") if ok else ("no", "auto: this CUDA device has no bf16")
+    from futureduet.bench.peaks import cpu_bf16_native
+
+    native = cpu_bf16_native()
+    if native is None:
+        return "no", "auto: this CPU has no native bf16 (AMX / AVX512-BF16)"
+    width = model_cfg.video.inner_dim
+    if width < CPU_BF16_MIN_WIDTH:
+        return "no", f"auto: CPU has {native} but the model is tiny (width {width} < {CPU_BF16_MIN_WIDTH}: bf16 is slower)"
+    return "bf16", f"auto: CPU has {native}"
+
+
+def _mixed_precision(cfg: TrainConfig) -> tuple[str | None, str]:
     import os
 
-    if os.environ.get("ACCELERATE_MIXED_PRECISION"):  # set by `accelerate launch --config_file`
-        return None
-    return "bf16" if torch.cuda.is_available() and torch.cuda.is_bf16_supported() else "no"
+    if cfg.mixed_precision == "auto" and os.environ.get("ACCELERATE_MIXED_PRECISION"):
+        return None, "from the accelerate config"  # set by `accelerate launch --config_file`
+    return resolve_precision(cfg.mixed_precision, cfg.model)
 
 
-def train(cfg: TrainConfig) -> int:
-    """Run (or resume) training; returns an exit code (0 ok, 3 non-finite, 4 OOM, 130 interrupted)."""
+def train(cfg: TrainConfig, on_step=None) -> int:
+    """Run (or resume) training; returns an exit code (0 ok, 3 non-finite, 4 OOM, 130 interrupted).
+
+    `on_step(step)`, if given, is called at the top of every loop iteration (`bench train --data`
+    times the whole loop with it: data, logging, digests, EMA, guard and saves included)."""
     from accelerate import Accelerator
     from accelerate.utils import DistributedType, gather_object
 
@@ -87,7 +116,8 @@ def train(cfg: TrainConfig) -> int:
     from accelerate.utils import DistributedDataParallelKwargs
 
     ddp = DistributedDataParallelKwargs(find_unused_parameters=cfg.ddp_find_unused)
-    acc = Accelerator(mixed_precision=_mixed_precision(cfg), cpu=multi_cpu, kwargs_handlers=[ddp])
+    precision, precision_why = _mixed_precision(cfg)
+    acc = Accelerator(mixed_precision=precision, cpu=multi_cpu, kwargs_handlers=[ddp])
     rank, world, main = acc.process_index, acc.num_processes, acc.is_main_process
     sharded = acc.distributed_type in (DistributedType.FSDP, DistributedType.DEEPSPEED)
 
@@ -155,7 +185,7 @@ def train(cfg: TrainConfig) -> int:
     n_train = sum(p.numel() for p in model.parameters() if p.requires_grad)
     log.write(f"futureduet train: {cfg.model.name}, {n_train / 1e6:.2f}M trainable params (frozen: {', '.join(frozen)}), "
               f"{world} process(es) x batch {cfg.batch_size} x accum {cfg.grad_accum}, "
-              f"{'fake batches' if stream.fake else cfg.data}, precision {acc.mixed_precision}, "
+              f"{'fake batches' if stream.fake else cfg.data}, precision {acc.mixed_precision} ({precision_why}), "
               f"engine {acc.distributed_type.value}; steps {start_step}->{cfg.final_step} of {cfg.steps}")
 
     def save(step: int) -> None:
@@ -198,6 +228,8 @@ def train(cfg: TrainConfig) -> int:
     try:
         with StopRequest() as stop:
             while step < cfg.final_step:
+                if on_step is not None:
+                    on_step(step)
                 if stop.requested:
                     code = EXIT_INTERRUPTED
                     break
