@@ -79,32 +79,44 @@ def _words(line: str) -> list[str] | None:
     return None
 
 
+def _prose(name, para: list[tuple[int, str]], found: list) -> None:
+    """The inline command spans of one prose paragraph (a span may wrap a line); empties `para`."""
+    text = "\n".join(t for _, t in para)
+    for m in re.finditer(r"`((?:futureduet|make) [^`]+)`", text):
+        words = _words(m.group(1).replace("\n", " "))
+        if words is not None:
+            found.append((f"{name}:{para[0][0] + text.count(chr(10), 0, m.start())}", words, True))
+    para.clear()
+
+
 def collect() -> list[tuple[str, list[str], bool]]:
     """(file:line, words, inline) for every command line; inline spans in prose may name a command
     alone (checked with --help) or show some of its options (required ones may be left out)."""
     found = []
     for doc in DOCS:
         lines = doc.read_text().splitlines()
-        fenced, i = False, 0
+        name = doc.relative_to(ROOT)
+        fenced, i, para = False, 0, []  # para: (line number, text) of the prose paragraph so far
+
         while i < len(lines):
-            line, where = lines[i], f"{doc.relative_to(ROOT)}:{i + 1}"
+            line = lines[i]
             if line.strip().startswith("```"):
+                _prose(name, para, found)
                 fenced = not fenced
-                i += 1
-                continue
-            if fenced:
+            elif fenced:
+                start = i + 1
                 while line.rstrip().endswith("\\") and i + 1 < len(lines):
                     i += 1
                     line = line.rstrip()[:-1] + " " + lines[i].strip()
                 words = _words(line)
                 if words is not None:
-                    found.append((where, words, False))
+                    found.append((f"{name}:{start}", words, False))
+            elif line.strip():
+                para.append((i + 1, line))
             else:
-                for span in re.findall(r"`((?:futureduet|make) [^`]+)`", line):
-                    words = _words(span)
-                    if words is not None:
-                        found.append((where, words, True))
+                _prose(name, para, found)
             i += 1
+        _prose(name, para, found)
     return found
 
 
