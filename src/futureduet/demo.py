@@ -53,6 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     from futureduet.eval.sim_eval import EvalConfig
     from futureduet.sim.demos import DemoConfig
     from futureduet.targets.config_args import with_teacher
+    from futureduet.training.checkpointing import ResumeError
     from futureduet.training.config import TrainConfig
 
     root = Path(a.out)
@@ -73,8 +74,8 @@ def main(argv: list[str] | None = None) -> int:
             num_workers=1, progress=progress))
         ev = stage(pl.evaluate, EvalConfig(policy=str(trained["deployed"]), suite=SUITE, episodes=a.eval_episodes,
                                            out=str(run / "eval"), workers=a.workers, videos=4, progress=progress))
-    except pl.StageError as e:
-        raise SystemExit(f"futureduet demo: {e}") from None
+    except (pl.StageError, ResumeError, ValueError, FileNotFoundError) as e:  # bad input: one line, as each command
+        raise SystemExit(f"futureduet demo: error: {e}") from None
     intro = (f"{a.episodes} expert demos per task -> teacher ({a.teacher_steps} steps) -> cache -> "
              f"{a.train_steps} training steps (batch {a.batch_size}) -> {a.eval_episodes} evaluation episodes per task.")
     rep = pl.report(pl.ReportConfig(run=str(run), eval=str(ev["eval"]), out=str(run / "report.md"),
