@@ -85,6 +85,7 @@ def test_serve_rejects_missing_checkpoint(tmp_path, capsys):
         (["--handshake-timeout", "-3"], "--handshake-timeout must be a positive number of seconds"),
         (["--port", "70000"], "--port must be in 0..65535"),
         (["--seed", "-1"], "--seed must be >= 0"),
+        (["--error-delay", "-0.5"], "--error-delay must be >= 0 seconds"),
     ],
 )
 def test_serve_refuses_nonsense_options(tiny_checkpoint, capsys, option, message):

@@ -150,7 +150,10 @@ class _Fuzzer:
 
 @pytest.fixture(scope="module")
 def fuzz_server(tiny_policy):
-    cfg = ServerConfig(port=0, max_message_bytes=MAX_BYTES, max_clients=8, idle_timeout_s=IDLE_TIMEOUT_S)
+    # error_delay_s=0: the fuzzer sends error after error, and the garbage throttle would make 2,000
+    # frames take half an hour; what is fuzzed is the refusal path itself.
+    cfg = ServerConfig(port=0, max_message_bytes=MAX_BYTES, max_clients=8, idle_timeout_s=IDLE_TIMEOUT_S,
+                       error_delay_s=0.0)
     with ServerThread(PolicyServer(tiny_policy.new_session, tiny_policy.metadata, cfg)) as thread:
         yield thread
 

@@ -12,7 +12,7 @@ from websockets.sync.client import connect
 from futureduet.policy.remote import RemotePolicy, RemotePolicyError, healthz
 from futureduet.policy.spec import fake_policy_observation
 from futureduet.serving.codec import packb, unpackb
-from futureduet.serving.server import PolicyServer, ServerConfig, ServerThread
+from futureduet.serving.server import PolicyServer, ServerConfig, ServerThread, error_delay
 
 
 def test_openpi_client_round_trip(server, tiny_policy):
@@ -250,8 +250,25 @@ def test_metadata_and_errors_carry_no_server_paths(tiny_policy, tmp_path):
 @pytest.mark.parametrize(
     "field, value",
     [("max_message_bytes", 0), ("max_clients", 0), ("infer_workers", 0), ("api_key", ""),
-     ("idle_timeout_s", 0.0), ("handshake_timeout_s", float("nan")), ("port", 70000)],
+     ("idle_timeout_s", 0.0), ("handshake_timeout_s", float("nan")), ("port", 70000), ("error_delay_s", -1.0)],
 )
 def test_server_config_refuses_settings_that_cannot_work(tiny_policy, field, value):
     with pytest.raises(ValueError, match=field):
         PolicyServer(tiny_policy.new_session, tiny_policy.metadata, ServerConfig(**{"port": 0, field: value}))
+
+
+def test_error_delay_doubles_per_consecutive_error_up_to_a_second():
+    assert [error_delay(n, 0.01) for n in range(5)] == [0.0, 0.01, 0.02, 0.04, 0.08]
+    assert error_delay(8, 0.01) == 1.0 and error_delay(10**6, 0.01) == 1.0
+    assert error_delay(5, 0.0) == 0.0
+
+
+def test_a_good_frame_after_errors_is_served_normally(server, tiny_policy):
+    obs = fake_policy_observation(tiny_policy.config)
+    with connect(server.url, open_timeout=10) as ws:
+        ws.recv()
+        for _ in range(3):
+            ws.send(b"\xc1")
+            assert ws.recv(timeout=10).startswith("error: ")
+        ws.send(packb(obs))
+        assert unpackb(ws.recv(timeout=60))["actions"].shape == (16, 4)

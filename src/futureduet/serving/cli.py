@@ -61,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="close a connection that sends no frame for this many seconds")
     p.add_argument("--handshake-timeout", type=float, default=defaults.handshake_timeout_s,
                    help="seconds a new connection has to finish the websocket handshake")
+    p.add_argument("--error-delay", type=float, default=defaults.error_delay_s,
+                   help="seconds before reading the next frame after an error frame, doubling per "
+                        "consecutive error up to 1 s (0: off)")
     p.add_argument("--no-verify", action="store_true",
                    help="skip the sha256 check of the weight files (very large checkpoints load faster)")
     p.add_argument("--log-level", default="INFO", type=str.upper, choices=_LOG_LEVELS)
@@ -82,6 +85,7 @@ def check_args(args: argparse.Namespace) -> ServerConfig:
         raise ValueError(f"--max-message-mb must be a positive number, got {args.max_message_mb}")
     options = {"port": "--port", "max_clients": "--max-clients", "infer_workers": "--infer-workers",
                "idle_timeout_s": "--idle-timeout", "handshake_timeout_s": "--handshake-timeout",
+               "error_delay_s": "--error-delay",
                "max_message_bytes": "--max-message-mb"}
     try:
         return ServerConfig(
@@ -93,6 +97,7 @@ def check_args(args: argparse.Namespace) -> ServerConfig:
             infer_workers=args.infer_workers,
             idle_timeout_s=args.idle_timeout,
             handshake_timeout_s=args.handshake_timeout,
+            error_delay_s=args.error_delay,
         ).validate()
     except ValueError as e:
         field = str(e).split(" ", 1)[0]

@@ -29,7 +29,8 @@ bound the object count, nesting, container width and string length before msgpac
 a connection that sends nothing for `idle_timeout_s` is closed (1000) so idle or half-sent
 connections cannot hold `max_clients` slots; websocket pings drop dead peers; the HTTP handshake
 must finish within `handshake_timeout_s`. A handshake beyond `max_clients` gets 503 with a
-`Retry-After` header and the time until the earliest slot can free.
+`Retry-After` header and the time until the earliest slot can free. A connection that keeps
+sending frames that fail is read ever more slowly (`error_delay_s`, doubling up to 1 s).
 
 Sessions: each connection gets its own policy session from `session_factory()` (fresh episode
 history, shared model weights), so clients never see each other's state. A session starts as
@@ -92,6 +93,10 @@ class ServerConfig:
     handshake_timeout_s: float = 10.0
     ping_interval_s: float | None = 20.0  # the loop answers pings while a worker thread infers
     ping_timeout_s: float | None = 20.0
+    # After an error frame the connection's next frame is read only after error_delay(n) seconds
+    # (n: consecutive errors): one mistake costs 10 ms, a client that only sends garbage is slowed
+    # to one frame per second instead of taking the event loop and the GIL from the others. 0: off.
+    error_delay_s: float = 0.01
     decode_limits: DecodeLimits = OBSERVATION_LIMITS
 
     def validate(self) -> ServerConfig:
@@ -103,6 +108,8 @@ class ServerConfig:
         for name in ("max_message_bytes", "max_clients", "infer_workers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not (math.isfinite(self.error_delay_s) and self.error_delay_s >= 0):
+            raise ValueError(f"error_delay_s must be >= 0 seconds, got {self.error_delay_s}")
         for name in ("idle_timeout_s", "handshake_timeout_s", "ping_interval_s", "ping_timeout_s"):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v > 0):
@@ -117,6 +124,13 @@ _PATH_RE = re.compile(r"(?<![\w/])(?:/[^\s'\"(),:;]+){2,}|[A-Za-z]:\\[^\s'\"]+")
 
 def _scrub(text: str) -> str:
     return _PATH_RE.sub("<path>", text)
+
+
+def error_delay(consecutive_errors: int, base_s: float, cap_s: float = 1.0) -> float:
+    """Seconds to wait before reading a connection's next frame: doubles per consecutive error."""
+    if consecutive_errors < 1 or base_s <= 0:
+        return 0.0
+    return min(cap_s, base_s * 2.0 ** min(consecutive_errors - 1, 30))
 
 
 def _has_nonfinite(obj: Any) -> bool:
@@ -226,11 +240,15 @@ class PolicyServer:
     async def _serve_session(self, ws: ServerConnection, session: PolicySession) -> None:
         loop = asyncio.get_running_loop()
         prev_total_ms: float | None = None
+        errors = 0  # consecutive error frames sent to this connection
         while True:
+            if errors:
+                await asyncio.sleep(error_delay(errors, self.config.error_delay_s))
             frame = await self._recv(ws)
             if frame is None:
                 return
             start = time.perf_counter()
+            errors += 1  # until a reply goes out
             try:
                 obs = await loop.run_in_executor(self._decoder, self._parse, frame)
             except (DecodeError, ObservationError) as e:
@@ -267,6 +285,7 @@ class PolicyServer:
                 await ws.close(code=1011, reason="internal error")
                 return
             await ws.send(payload)
+            errors = 0
             prev_total_ms = (time.perf_counter() - start) * 1000.0
 
     def _parse(self, frame: Any) -> dict:
