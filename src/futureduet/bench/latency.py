@@ -7,13 +7,17 @@ Times, with random weights of the preset's sizes (no training needed for a cost 
   sampling never calls them, so this should equal `deployed`);
 - main_only: the baseline without wrist views (the lower bound, for reference).
 Each is the median over `--runs` calls after `--warmup` calls, at batch size 1, interleaved in
-rounds so that drifting machine load affects all graphs alike. Also records parameter counts.
+rounds so that drifting machine load affects all graphs alike. Also records parameter counts,
+the model FLOPs of one deployed call, and on a CPU the machine's measured GEMM peaks
+(bench/peaks.py) with the MFU against them. With `--dtype bfloat16` the fp32 deployed graph is
+timed in the same rounds too (`deployed_fp32_ms`), so the bf16 gain is a ratio of one run.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import time
@@ -47,13 +51,36 @@ def _to(model, obs, device, dtype):
     return model, obs
 
 
-def run(preset: str, runs: int, warmup: int, steps: int | None, device: str, dtype: torch.dtype) -> dict:
+def _count_flops(model, obs, noise, steps) -> int | None:
+    import copy
+
+    from torch.utils.flop_counter import FlopCounterMode
+
+    # FlopCounterMode's module tracker hooks autograd, which no_grad sampling of trainable
+    # parameters trips over: count on a frozen copy (same ops).
+    frozen = copy.deepcopy(model).requires_grad_(False)
+    try:
+        with FlopCounterMode(display=False) as fc:
+            frozen.sample_actions(obs, num_steps=steps, noise=noise)
+        return int(fc.get_total_flops())
+    except Exception:  # noqa: BLE001 - a kernel the counter cannot see leaves the MFU empty, not the bench
+        return None
+
+
+def run(preset: str, runs: int, warmup: int, steps: int | None, device: str, dtype: torch.dtype,
+        probe: bool = True) -> dict:
     graphs = _graphs(preset)
+    if dtype != torch.float32:
+        import copy
+
+        graphs["deployed_fp32"] = (graphs["deployed"][0], copy.deepcopy(graphs["deployed"][1]))
     prepared = {}
     for name, (cfg, model) in graphs.items():
-        model, obs = _to(model, cfg.fake_observation(1), device, dtype)
-        noise = torch.randn(1, cfg.horizon, cfg.action_dim, device=device, dtype=dtype)
+        dt = torch.float32 if name == "deployed_fp32" else dtype
+        model, obs = _to(model, cfg.fake_observation(1), device, dt)
+        noise = torch.randn(1, cfg.horizon, cfg.action_dim, device=device, dtype=dt)
         prepared[name] = (model, obs, noise)
+    load_before = list(os.getloadavg())
     times = {name: [] for name in prepared}
     sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
     for i in range(warmup + runs):
@@ -66,6 +93,20 @@ def run(preset: str, runs: int, warmup: int, steps: int | None, device: str, dty
                 times[name].append((time.perf_counter() - t0) * 1000)
     med = {k: statistics.median(v) for k, v in times.items()}
     cfg = graphs["deployed"][0]
+    load_after = list(os.getloadavg())
+    flops = _count_flops(*prepared["deployed"], steps)
+    achieved = flops / (med["deployed"] / 1e3) / 1e9 if flops else None
+    gemm, peak = None, None
+    if device == "cpu" and probe:
+        from futureduet.bench.peaks import model_gemm_shapes
+        from futureduet.bench.peaks import probe as gemm_probe
+
+        model = prepared["deployed"][0]
+        gemm = gemm_probe(model_gemm_shapes(model.action_dit, cfg.horizon) + model_gemm_shapes(model.video_dit, 64))
+        peak = gemm["peak_gflops"][torch.get_num_threads()]["bf16" if dtype == torch.bfloat16 else "fp32"]
+    extra = {}
+    if "deployed_fp32" in med:
+        extra = {"deployed_fp32_ms": med["deployed_fp32"], "speedup_vs_fp32": med["deployed_fp32"] / med["deployed"]}
     return {
         "preset": preset,
         "device": device if device == "cpu" else torch.cuda.get_device_name(),
@@ -83,6 +124,10 @@ def run(preset: str, runs: int, warmup: int, steps: int | None, device: str, dty
         "ratio_deployed_to_main_only": med["deployed"] / med["main_only"],
         "p90_ms": {k: sorted(v)[int(0.9 * (len(v) - 1))] for k, v in times.items()},
         "params": {name: model.parameter_counts() for name, (model, _, _) in prepared.items()},
+        **extra,
+        "flops_per_call": flops, "achieved_gflops": achieved, "peak_gflops": peak,
+        "mfu": achieved / peak if achieved and peak else None, "gemm_probe": gemm,
+        "loadavg_before": load_before, "loadavg_after": load_after,
     }
 
 
@@ -100,11 +145,12 @@ def main(argv: list[str]) -> int:
         help="torch CPU threads (default 1: tiny matmuls gain nothing from more, and spin-waiting threads "
         "make timings swing with machine load)",
     )
+    p.add_argument("--no-probe", action="store_true", help="skip the CPU GEMM probe (no MFU)")
     a = p.parse_args(argv)
     if a.device == "cpu":
         torch.set_num_threads(a.threads)
     try:
-        result = run(a.preset, a.runs, a.warmup, a.steps, a.device, getattr(torch, a.dtype))
+        result = run(a.preset, a.runs, a.warmup, a.steps, a.device, getattr(torch, a.dtype), probe=not a.no_probe)
     except fd.ConfigError as e:
         p.error(str(e))
     out = Path(a.out)
