@@ -52,11 +52,11 @@ def test_query_only_steps_and_start_pose_detection():
     h.expect_query_only()
     home, away = np.zeros(3), np.array([0.5, 0.0, 0.0])
     h.push(_frame(0), [_frame(0)], query=True, state=home)
-    for k, s in enumerate([home, away * 0.5, away, away * 0.2]):  # back near home, not within tolerance
+    for k, s in enumerate([home, away * 0.5, away, away * 0.4]):  # back near home, not within tolerance
         assert not h.starts_new_episode(s)
         h.push(_frame(k + 1), [_frame(k + 1)], query=True, state=s)
     assert h.step == 4 * 8
-    assert h.starts_new_episode(home + 0.01)  # back at the start pose after moving away
+    assert h.starts_new_episode(home + 0.12)  # back at the start pose after moving away
     # A client that uses an extension is exact: one step per frame, no guessing of episode starts.
     h.client_used_extension()
     h.push(_frame(9), [_frame(9)], query=True, state=away)

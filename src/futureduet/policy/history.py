@@ -32,9 +32,11 @@ import torch
 # Start-pose test, in normalised state units (z-score or [-1, 1] per dimension, norm_stats.json):
 # a query whose state is within START_POSE_TOLERANCE of a known episode start on every dimension,
 # after the episode has moved at least START_POSE_LEFT away from it, starts a new episode. A false
-# start only shortens the history; a missed one would show the last episode's frames.
-START_POSE_TOLERANCE = 0.05
-START_POSE_LEFT = 0.2
+# start only shortens the history; a missed one would show the last episode's frames. Meta-World's
+# reset pose is not exact: handle-press seed 1,000,006 starts 0.125 (7 mm in x) from the others, so
+# 0.05 missed it; an episode that succeeds within 15 steps has moved ~0.3 at its last query.
+START_POSE_TOLERANCE = 0.15
+START_POSE_LEFT = 0.25
 _MAX_START_POSES = 32
 
 
