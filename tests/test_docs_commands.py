@@ -179,7 +179,8 @@ def check(words: list[str], inline: bool, monkeypatch, capsys) -> str | None:
         except SystemExit as e:  # argparse/tyro reject bad words with exit 2; --help exits 0
             code = e.code
     err = capsys.readouterr().err
-    if code == 0 or inline and "the following arguments are required" in err:
+    missing = "the following arguments are required" in err or "Required options" in err  # argparse, tyro
+    if code == 0 or inline and missing:
         return None  # prose may show one option of a command, not a full command line
     return f"`futureduet {' '.join(words)}` does not parse (exit {code}): {err[-800:]}"
 
@@ -193,6 +194,7 @@ def test_documented_command_parses(words, inline, monkeypatch, capsys):
 
 @pytest.mark.parametrize("line", [
     "futureduet train --config tiny --wrist.pathway unified --out RUN",  # train wants --model.wrist.pathway
+    "futureduet cache --config tiny --data D --out C --set wrist.pathway=unified",  # --set was removed
     "futureduet study run wrst --out DIR --dry-run",
     "futureduet eval sim --policy expert --suite mw-quick --epsiodes 2 --out DIR",
     "futureduet sim demos --suite mw-quick --episodes many --out DIR",

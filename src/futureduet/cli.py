@@ -8,8 +8,8 @@ import sys
 GROUPS = {
     "sim": ("futureduet.sim.cli", "embedded benchmark: demos, show"),
     "eval": ("futureduet.eval.cli", "evaluate a policy: eval sim"),
-    "data": ("futureduet.data.cli", "datasets: stats, show, convert"),
-    "cache": ("futureduet.targets.cli", "build / verify offline target caches"),
+    "data": ("futureduet.data.cli", "datasets: stats, convert"),
+    "cache": ("futureduet.targets.cli", "build / verify / show offline target caches"),
     "teacher": ("futureduet.targets.teacher_cli", "pretrain the embedded V-JEPA-style teacher"),
     "train": ("futureduet.training.cli", "train a FutureDuet model"),
     "serve": ("futureduet.serving.cli", "openpi-compatible policy server"),

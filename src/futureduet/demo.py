@@ -50,9 +50,9 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(a.threads)
     from futureduet import pipeline as pl
     from futureduet.configs import get_config
+    from futureduet.configs.overrides import with_teacher
     from futureduet.eval.sim_eval import EvalConfig
     from futureduet.sim.demos import DemoConfig
-    from futureduet.targets.config_args import with_teacher
     from futureduet.training.checkpointing import ResumeError
     from futureduet.training.config import TrainConfig
 

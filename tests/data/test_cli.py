@@ -1,6 +1,5 @@
-"""`futureduet data stats|show` from the command-line entry point, including bad input (exit 2)."""
+"""`futureduet data stats` from the command-line entry point, including bad input (exit 2)."""
 
-import json
 
 import fake_lerobot as fl
 import numpy as np
@@ -39,13 +38,13 @@ def test_stats_bad_episode_exit_code_and_skip(tmp_path, capsys):
     assert "skipped episode 1" in captured.err and "skipped 1 bad episode" in captured.out
 
 
-def test_show_writes_overlays(tiny_cache, tmp_path):
-    from PIL import Image
+def test_show_moved_to_cache_show(tmp_path, capsys):
+    assert cli.main(["show", str(tmp_path), "--episode", "0", "--out", str(tmp_path / "x.png")]) == 2
+    assert "futureduet cache show" in capsys.readouterr().err
 
-    out = tmp_path / "ep1.png"
-    assert cli.main(["show", str(tiny_cache), "--episode", "1", "--config", "tiny", "--out", str(out), "--rows", "3"]) == 0
-    img = np.asarray(Image.open(out))
-    # 3 rows of 96 px; columns: main, masks, skeleton, wrist, decoded context + future latent
-    assert img.shape[0] == 3 * 96 and img.shape[1] == 6 * 96
-    meta = json.loads((tiny_cache / "cache.json").read_text())
-    assert cli.main(["show", meta["dataset"], "--episode", "7", "--out", str(out)]) == 2  # no such episode
+
+def test_stats_reads_the_model_keys_with_the_common_grammar(tmp_path, capsys):
+    fl.write_dataset(tmp_path / "ds", lengths=(9, 7))
+    assert cli.main(["stats", str(tmp_path / "ds"), "--config", "tiny", "--model.action-key", "nope"]) == 2
+    assert "nope" in capsys.readouterr().err
+    assert cli.main(["stats", str(tmp_path / "ds"), "--config", "tiny", "--model.action-key", "action"]) == 0

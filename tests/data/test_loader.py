@@ -7,10 +7,10 @@ import pytest
 import torch
 
 import futureduet
-from futureduet.data.dataset import WindowDataset
 from futureduet.data.errors import StaleCacheError
-from futureduet.data.loader import EpochSampler, build_dataloader
+from futureduet.data.loader import EpochSampler
 from futureduet.models.validation import check_batch
+from futureduet.samples import WindowDataset, build_dataloader
 
 
 def test_batches_match_fake_batch(tiny_dataset, tiny_cache):

@@ -98,10 +98,10 @@ def test_every_switch_applies_to_every_preset():
 def test_command_line_overrides_with_tyro():
     from futureduet.configs.overrides import apply_overrides
 
-    cfg = apply_overrides(fd.get_config("tiny"), ["--wrist.pathway", "unified", "--wrist.target", "rgb",
-                                                  "--main-targets", "rgb", "mask", "--loss.lambda-mask", "0.5"])
+    cfg = apply_overrides(fd.get_config("tiny"), ["--model.wrist.pathway", "unified", "--model.wrist.target", "rgb",
+                                                  "--model.main-targets", "rgb", "mask", "--model.loss.lambda-mask", "0.5"])
     assert (cfg.wrist.pathway, cfg.main_targets, cfg.loss.lambda_mask) == ("unified", ("rgb", "mask"), 0.5)
     with pytest.raises(ConfigError, match="needs wrist.pathway='separate'"):
-        apply_overrides(fd.get_config("tiny"), ["--wrist.pathway", "unified"])  # target stays latent
+        apply_overrides(fd.get_config("tiny"), ["--model.wrist.pathway", "unified"])  # target stays latent
     with pytest.raises(SystemExit):
-        apply_overrides(fd.get_config("tiny"), ["--wrist.pathway", "sideways"])
+        apply_overrides(fd.get_config("tiny"), ["--model.wrist.pathway", "sideways"])

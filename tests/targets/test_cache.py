@@ -100,8 +100,8 @@ def test_verify_catches_changed_dataset(tiny_cache, tiny_dataset, tmp_path):
 
 
 def test_bad_episode_fails_or_is_skipped_and_listed(tmp_path):
-    from futureduet.data.dataset import WindowDataset
     from futureduet.data.stats import dataset_stats
+    from futureduet.samples import WindowDataset
 
     eps = fl.make_episodes((8, 6, 7))
     fl.write_dataset(tmp_path / "ds", episodes=eps)

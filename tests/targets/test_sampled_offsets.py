@@ -7,8 +7,9 @@ import numpy as np
 import torch
 
 import futureduet
-from futureduet.data.dataset import CacheReader, WindowDataset
+from futureduet.samples import WindowDataset
 from futureduet.targets.build import config_fingerprint, verify_cache
+from futureduet.targets.cache_reader import CacheReader
 
 
 def _with(cfg, sampling):

@@ -1,8 +1,7 @@
-"""`futureduet data stats|show|convert`.
+"""`futureduet data stats|convert` (a cached episode's contact sheet: `futureduet cache show`).
 
-    futureduet data stats DATASET [--config PRESET] [--action-mode M] [--state-mode M] [--out FILE]
-                                  [--skip-bad-episodes]
-    futureduet data show DATASET|CACHE --episode E --out FILE.png [--cache CACHE] [--config PRESET]
+    futureduet data stats DATASET [--config NAME] [--model.<field> V] [--action-mode M] [--state-mode M]
+                                  [--out FILE] [--skip-bad-episodes]
     futureduet data convert robotwin SRC_TASK_DIR --out DATASET [--episodes N] [--size H W]
     futureduet data convert libero FILE.hdf5 [FILE.hdf5 ...] --out DATASET [--size H W]
 
@@ -13,32 +12,37 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import dataclass
 
-from futureduet.configs import ConfigError
+from tyro.conf import Positional
+
+from futureduet.configs import ConfigError, FutureDuetConfig
 from futureduet.data.errors import DataError
 from futureduet.data.normalization import NormStatsError
 
 
+@dataclass(frozen=True)
+class StatsArgs:
+    """Normalisation statistics of a dataset (written to DATASET/meta/norm_stats.json by default)."""
+
+    dataset: Positional[str]
+    model: FutureDuetConfig
+    config: str = "tiny"  # preset or config.json whose action_key/state_key to use
+    action_key: str | None = None  # default: the config's action_key
+    state_key: str | None = None  # default: the config's state_key
+    action_mode: str = "zscore"  # zscore|minmax|identity, or one per dim, comma-separated
+    state_mode: str = "zscore"
+    out: str | None = None  # default: DATASET/meta/norm_stats.json
+    skip_bad_episodes: bool = False
+
+
 def _stats(argv: list[str]) -> int:
+    from futureduet.configs.overrides import parse_command
     from futureduet.data.stats import dataset_stats, default_stats_path
 
-    p = argparse.ArgumentParser(prog="futureduet data stats", description="normalisation statistics")
-    p.add_argument("dataset")
-    p.add_argument("--config", default=None, help="preset/config.json whose action_key/state_key to use")
-    p.add_argument("--action-key", default=None)
-    p.add_argument("--state-key", default=None)
-    p.add_argument("--action-mode", default="zscore", help="zscore|minmax|identity, or one per dim, comma-separated")
-    p.add_argument("--state-mode", default="zscore")
-    p.add_argument("--out", default=None, help="default: DATASET/meta/norm_stats.json")
-    p.add_argument("--skip-bad-episodes", action="store_true")
-    a = p.parse_args(argv)
-    ak, sk = a.action_key or "action", a.state_key or "observation.state"
-    if a.config:
-        from futureduet.targets.config_args import load_config
-
-        cfg = load_config(a.config)
-        ak, sk = a.action_key or cfg.action_key, a.state_key or cfg.state_key
-    norm, bad = dataset_stats(a.dataset, action_key=ak, state_key=sk, action_mode=a.action_mode,
+    a = parse_command(StatsArgs, argv, prog="futureduet data stats", description="normalisation statistics")
+    norm, bad = dataset_stats(a.dataset, action_key=a.action_key or a.model.action_key,
+                              state_key=a.state_key or a.model.state_key, action_mode=a.action_mode,
                               state_mode=a.state_mode, skip_bad=a.skip_bad_episodes)
     out = norm.save(a.out or default_stats_path(a.dataset))
     for b in bad:
@@ -48,24 +52,9 @@ def _stats(argv: list[str]) -> int:
 
 
 def _show(argv: list[str]) -> int:
-    from futureduet.data.show import show_episode
-
-    p = argparse.ArgumentParser(prog="futureduet data show", description="contact sheet of an episode + targets")
-    p.add_argument("path", help="dataset or cache directory")
-    p.add_argument("--episode", type=int, required=True)
-    p.add_argument("--out", required=True)
-    p.add_argument("--cache", default=None)
-    p.add_argument("--config", default=None, help="preset (camera roles; enables decoding cached latents)")
-    p.add_argument("--rows", type=int, default=6)
-    a = p.parse_args(argv)
-    cfg = None
-    if a.config:
-        from futureduet.targets.config_args import load_config
-
-        cfg = load_config(a.config)
-    out = show_episode(a.path, a.episode, a.out, cache=a.cache, config=cfg, rows=a.rows)
-    print(f"wrote {out}")
-    return 0
+    # The contact sheet shows cached targets, so it lives with the cache format in targets/.
+    raise DataError("`data show` moved: use `futureduet cache show CACHE|DATASET --episode E --out FILE.png "
+                    "[--config NAME]`")
 
 
 def _convert(argv: list[str]) -> int:

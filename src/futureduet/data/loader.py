@@ -1,4 +1,4 @@
-"""The training DataLoader: `build_dataloader(cfg, data_dir, cache_dir, ...)`.
+"""The training sampler and worker set-up (`futureduet.samples.build_dataloader` uses them).
 
 Shuffling is a pure function of (seed, epoch): `EpochSampler` draws a permutation from a generator
 seeded with both, then takes every `world`-th index from `rank`, so N processes see disjoint
@@ -9,11 +9,7 @@ the number of workers.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import torch
-
-from futureduet.data.dataset import WindowDataset
 
 
 class EpochSampler(torch.utils.data.Sampler):
@@ -47,47 +43,6 @@ class EpochSampler(torch.utils.data.Sampler):
 
     def __len__(self) -> int:
         return len(self.order())
-
-
-def build_dataloader(
-    cfg,
-    data_dir: str | Path,
-    cache_dir: str | Path,
-    *,
-    batch_size: int,
-    num_workers: int = 2,
-    seed: int = 0,
-    epoch: int = 0,
-    shuffle: bool = True,
-    drop_last: bool = True,
-    rank: int = 0,
-    world: int = 1,
-    norm_stats: str | Path | None = None,
-    augment: bool = False,
-    check_cache: bool = True,
-) -> torch.utils.data.DataLoader:
-    """DataLoader of training batches in `cfg.fake_batch` format. Call `loader.sampler.set_epoch(e)`
-    before each epoch. Raises StaleCacheError before anything is loaded if the cache does not match
-    (cfg, dataset). `norm_stats` defaults to DATASET/meta/norm_stats.json (`futureduet data stats`)."""
-    ds = WindowDataset(cfg, data_dir, cache_dir, normalizer=norm_stats, augment=augment, seed=seed, check_cache=check_cache)
-    if len(ds) == 0:
-        raise ValueError(f"no training windows: the cache at {cache_dir} holds no usable episodes")
-    sampler = EpochSampler(len(ds), seed=seed, shuffle=shuffle, rank=rank, world=world, drop_last=drop_last,
-                           batch_size=batch_size)
-    sampler.set_epoch(epoch)
-    return torch.utils.data.DataLoader(
-        ds,
-        batch_size=batch_size,
-        sampler=sampler,
-        num_workers=num_workers,
-        drop_last=drop_last,
-        persistent_workers=num_workers > 0,
-        # "spawn" would re-import torch in every worker (~2 s each); fork is safe here because the
-        # dataset opens its files lazily in each worker.
-        multiprocessing_context="fork" if num_workers > 0 else None,
-        worker_init_fn=worker_init,
-        pin_memory=False,
-    )
 
 
 def worker_init(_: int) -> None:

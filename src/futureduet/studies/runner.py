@@ -111,7 +111,7 @@ class Study:
 
     # ------------------------------------------------------------------ plan
     def arm_config(self, arm: Arm):
-        from futureduet.targets.config_args import with_teacher
+        from futureduet.configs.overrides import with_teacher
 
         cfg = arm.config(self.preset)
         return with_teacher(cfg, str(self.teacher.resolve())) if needs_teacher(cfg) else cfg

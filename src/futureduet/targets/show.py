@@ -1,4 +1,4 @@
-"""`futureduet data show`: one PNG contact sheet of an episode and its cached targets.
+"""`futureduet cache show`: one PNG contact sheet of an episode and its cached targets.
 
 Rows are evenly spaced frames of the episode. Columns: the main camera; the main camera with the
 interaction masks overlaid (object red, target region green); with the skeleton map overlaid
@@ -18,6 +18,7 @@ import torch.nn.functional as F
 
 from futureduet.data.errors import DataError
 from futureduet.data.lerobot_dataset import LeRobotDataset
+from futureduet.targets.cache_reader import open_cache
 
 
 def _resize(img: np.ndarray, hw) -> np.ndarray:
@@ -55,10 +56,7 @@ def show_episode(path, episode: int, out, *, cache=None, config=None, rows: int 
     wrists = {k: ds.frames(episode, k, ts) for k in wrist_keys}
     reader, codec = None, None
     if cache is not None:
-        from futureduet.data.dataset import CacheReader
-
-        reader = CacheReader(cache)
-        reader.fix_offsets({e.index: e.length for e in ds.episodes if e.index in reader.where})
+        reader = open_cache(cache, lengths={e.index: e.length for e in ds.episodes}, check=False)
         if episode not in reader.where:
             raise DataError("episode is not in the cache (skipped as bad, or not built)", episode=episode, file=cache)
         if config is not None:

@@ -45,7 +45,7 @@ def parse_args(argv: list[str]):
 
     import tyro
 
-    from futureduet.targets.config_args import load_config, with_teacher
+    from futureduet.configs.overrides import load_config, with_teacher
     from futureduet.training.config import TrainConfig
 
     name, rest = _pop_option(list(argv), "--config")

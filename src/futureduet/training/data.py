@@ -47,7 +47,7 @@ class BatchStream:
         self.norm_stats: dict | None = None
         if data is None:
             return
-        from futureduet.data.dataset import WindowDataset
+        from futureduet.samples import WindowDataset
 
         ns = Path(norm_stats) if norm_stats else Path(data) / "meta" / "norm_stats.json"
         if not ns.is_file() and norm_stats:
