@@ -27,7 +27,7 @@ lint: $(STAMP)
 	$(PY) -m ruff check src tests
 
 bench: $(STAMP)
-	$(PY) -m futureduet bench latency --preset tiny --out outputs/bench_latency.json
+	$(PY) -m futureduet bench latency --config tiny --out outputs/bench_latency.json
 
 libero-env:
 	bash scripts/make_libero_env.sh

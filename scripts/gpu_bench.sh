@@ -40,7 +40,7 @@ for P in $PRESETS; do
   if [[ "${MINIATURE:-0}" == 1 ]]; then
     echo '{"skipped": "latency bench has no miniature mode"}' > "$OUT/latency_$P.json"
   else
-    "$PY" -m futureduet bench latency --preset "$P" --dtype bfloat16 --out "$OUT/latency_$P.json" "${LAT_DEVICE[@]}" || status=1
+    "$PY" -m futureduet bench latency --config "$P" --dtype bfloat16 --out "$OUT/latency_$P.json" "${LAT_DEVICE[@]}" || status=1
   fi
   common=(--config "$P" --batch-size "$BATCH" --steps "$STEPS" --warmup 1 "${EXTRA[@]}")
   echo "== $P: train a (bf16 + checkpointing + AdamW)"

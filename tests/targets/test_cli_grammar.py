@@ -124,3 +124,26 @@ def test_stats_without_config_uses_the_lerobot_names(tmp_path, capsys):
     fl.write_dataset(tmp_path / "ds", lengths=(6, 5))
     assert data_cli.main(["stats", str(tmp_path / "ds")]) == 0
     assert "action" in capsys.readouterr().out
+
+
+def test_bench_train_takes_the_same_words(capsys):
+    from futureduet.bench import train_bench
+    from futureduet.configs.overrides import split_model_words
+
+    words = ["--config", "tiny", "--out", "X", *SWITCH, "--model.main-targets", "rgb", "mask", "--steps", "2"]
+    assert split_model_words(words, "t") == (
+        [*SWITCH, "--model.main-targets", "rgb", "mask"], ["--config", "tiny", "--out", "X", "--steps", "2"])
+    assert train_bench.main(["--config", "tiny", "--out", "X", "--set", "wrist.pathway=unified"]) == 2
+    assert "`--model.wrist.pathway unified`" in capsys.readouterr().err
+
+
+def test_bench_latency_config_and_deprecated_preset(tmp_path, capsys):
+    from futureduet.bench.latency import main
+
+    fast = ["--runs", "1", "--warmup", "0", "--steps", "1", "--no-probe"]
+    assert main(["--config", "tiny-bimanual", "--out", str(tmp_path / "a.json"), *fast]) == 0
+    assert "deprecated" not in capsys.readouterr().err
+    assert main(["--preset", "tiny-bimanual", "--out", str(tmp_path / "b.json"), *fast]) == 0
+    assert "--preset is deprecated, use --config" in capsys.readouterr().err
+    a, b = (json.loads((tmp_path / f"{n}.json").read_text()) for n in "ab")
+    assert a["preset"] == b["preset"] == "tiny-bimanual"

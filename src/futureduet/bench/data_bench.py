@@ -71,11 +71,11 @@ def main(argv: list[str]) -> int:
 
     if a.threads:
         torch.set_num_threads(a.threads)
+    from futureduet.configs.overrides import load_config, with_teacher
     from futureduet.data.lerobot_dataset import LeRobotDataset
-    from futureduet.data.loader import build_dataloader
     from futureduet.data.stats import dataset_stats
+    from futureduet.samples import build_dataloader
     from futureduet.targets.build import build_cache
-    from futureduet.targets.config_args import load_config, with_teacher
     from futureduet.targets.text import TextEncoder
 
     cfg = with_teacher(load_config(a.config), a.teacher)

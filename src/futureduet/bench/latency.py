@@ -1,4 +1,4 @@
-"""`futureduet bench latency --preset tiny --out FILE.json`: cost of `sample_actions`.
+"""`futureduet bench latency --config tiny --out FILE.json`: cost of `sample_actions`.
 
 Times, with random weights of the preset's sizes (no training needed for a cost measurement):
 - deployed: the FutureDuet inference graph after `deploy()` (no auxiliary part);
@@ -20,6 +20,7 @@ import json
 import os
 import platform
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -133,7 +134,8 @@ def run(preset: str, runs: int, warmup: int, steps: int | None, device: str, dty
 
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="futureduet bench latency", description=__doc__.split("\n")[0])
-    p.add_argument("--preset", default="tiny")
+    p.add_argument("--config", default=None, help="preset (default tiny)")
+    p.add_argument("--preset", default=None, help=argparse.SUPPRESS)  # deprecated: --config, as every command
     p.add_argument("--out", required=True)
     p.add_argument("--runs", type=int, default=50)
     p.add_argument("--warmup", type=int, default=5)
@@ -147,6 +149,9 @@ def main(argv: list[str]) -> int:
     )
     p.add_argument("--no-probe", action="store_true", help="skip the CPU GEMM probe (no MFU)")
     a = p.parse_args(argv)
+    if a.preset is not None:
+        print("futureduet bench latency: warning: --preset is deprecated, use --config", file=sys.stderr)
+    a.preset = a.config or a.preset or "tiny"
     if a.device == "cpu":
         torch.set_num_threads(a.threads)
     try:

@@ -142,13 +142,13 @@ def _probe_shapes(cfg, model, batch_size: int) -> list[tuple[int, int, int]]:
 def run(a) -> dict:
     from accelerate import Accelerator
 
+    from futureduet.configs.overrides import apply_overrides, load_config, with_teacher
     from futureduet.configs.presets import miniature
-    from futureduet.targets.config_args import load_config, with_teacher
     from futureduet.training.trainer import resolve_precision
 
     if (a.data is None) != (a.cache is None):
         raise ValueError("--data and --cache go together (the real loop reads the dataset's target cache)")
-    cfg = with_teacher(load_config(a.config, a.set), a.teacher)
+    cfg = with_teacher(apply_overrides(load_config(a.config), a.overrides, prog="futureduet bench train"), a.teacher)
     if a.miniature:
         cfg = miniature(cfg)
     cuda_dev = a.device != "cpu" and torch.cuda.is_available()
@@ -256,7 +256,6 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="futureduet bench train", description=__doc__.split("\n")[0])
     p.add_argument("--config", default="tiny", help="preset name or config.json")
     p.add_argument("--out", required=True)
-    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="config override")
     p.add_argument("--miniature", action="store_true", help="CPU-sized copy of the preset (same structure)")
     p.add_argument("--batch-size", type=int, default=8)
     p.add_argument("--steps", type=int, default=10)
@@ -311,11 +310,18 @@ def main(argv: list[str]) -> int:
             return 2
         print(summarize(argv[1]))
         return 0
-    a = _parser().parse_args(argv)
+    from futureduet.configs import ConfigError
+    from futureduet.configs.overrides import split_model_words
+
+    try:  # --model.<field> VALUE: the model grammar of every command (configs/overrides.py)
+        overrides, rest = split_model_words(argv, "futureduet bench train")
+    except ConfigError as e:
+        print(f"futureduet bench train: error: {e}", file=sys.stderr)
+        return 2
+    a = _parser().parse_args(rest)
+    a.overrides = overrides
     if a.device == "cpu":
         torch.set_num_threads(a.threads)
-    from futureduet.configs import ConfigError
-
     try:
         result = run(a)
     except (ConfigError, ValueError, FileNotFoundError) as e:

@@ -71,6 +71,18 @@ def refuse_set(argv: list[str], prog: str) -> None:
                               f"`--config NAME --model.<field> VALUE`: here `{new}`")
 
 
+def split_model_words(argv: list[str], prog: str) -> tuple[list[str], list[str]]:
+    """(`--model.<field> VALUE...` words, the rest) for an argparse command that takes the common
+    model grammar beside its own options; refuses `--set` (ConfigError)."""
+    refuse_set(list(argv), prog)
+    model, rest, take = [], [], False
+    for a in argv:
+        if a.startswith("--"):
+            take = a.startswith("--model.")
+        (model if take else rest).append(a)
+    return model, rest
+
+
 def apply_overrides(cfg: FutureDuetConfig, argv: list[str], prog: str = "futureduet") -> FutureDuetConfig:
     """`cfg` with `--model.<field> VALUE` words applied and validated (the same words as any command)."""
 
