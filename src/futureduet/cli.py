@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
 
 GROUPS = {
@@ -28,7 +29,17 @@ def _usage() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv is None:  # the process's entry point (console script or python -m futureduet)
+        try:
+            return _dispatch(sys.argv[1:])
+        finally:
+            # Only interpreter clean-up (atexit: logging, renderers, worker pools) runs after this;
+            # a second Ctrl-C landing there printed an "Exception ignored in atexit callback" traceback.
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return _dispatch(list(argv))
+
+
+def _dispatch(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         print(_usage())
         return 0

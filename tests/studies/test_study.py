@@ -217,3 +217,17 @@ def test_study_resumes_after_the_study_process_is_killed(quick_demos, tmp_path):
         steps = [r["step"] for r in rows if "act" in r]
         assert max(steps) == 40 and len(steps) == len(set(steps)), steps
     assert "ETA" in again.stderr and "[study wrist:" in again.stderr
+
+
+@pytest.mark.slow
+def test_a_failing_job_is_one_line_naming_its_log(quick_demos, tmp_path, capsys):
+    data, _ = quick_demos
+    out = tmp_path / "study"
+    args = ["study", "run", "wrist", "--out", str(out), "--data", str(data), "--tasks", "drawer-close",
+            "--arms", "main-only,separate", "--train-steps", "2", "--batch-size", "100000", "--eval-episodes", "1",
+            "--no-progress"]
+    assert cli(args) == 2
+    err = capsys.readouterr().err
+    assert "2 job(s) failed" in err and "re-run the same command to resume" in err
+    log = out / "arms" / "main-only" / "seed_0" / "job.log"
+    assert f"(log: {log})" in err and "cannot fill one batch" in log.read_text()

@@ -63,6 +63,25 @@ def test_the_old_configs_spelling_points_at_the_common_one(name, capsys):
     assert "--model.wrist.pathway" in capsys.readouterr().err
 
 
+def test_train_refuses_set_too(capsys):
+    from futureduet.training import cli as train_cli
+
+    assert train_cli.main(["--config", "tiny", "--out", "RUN", "--set", "wrist.pathway=unified"]) == 2
+    assert "`--model.wrist.pathway unified`" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("words", "hint"), [(["cache", "verfy", "C"], "'verify'"), (["data", "stat", "D"], "'stats'"),
+                                             (["teacher", "pretrian"], "'pretrain'")])
+def test_a_misspelt_verb_gets_did_you_mean(words, hint, capsys):
+    assert _run(words) == 2
+    assert f"Did you mean {hint}" in capsys.readouterr().err
+
+
+def test_model_words_without_config_are_refused(tiny_cache, capsys):
+    assert cache_cli.main(["verify", str(tiny_cache), *SWITCH]) == 2
+    assert "need --config NAME" in capsys.readouterr().err
+
+
 def test_every_command_spells_the_switch_the_same(tmp_path, capsys):
     assert configs_cli.main(["show", "tiny", *SWITCH]) == 0
     shown = json.loads(capsys.readouterr().out)

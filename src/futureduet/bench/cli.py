@@ -11,6 +11,7 @@ BENCHES = {
     "data": "futureduet.bench.data_bench",
     "train": "futureduet.bench.train_bench",
     "serve": "futureduet.bench.serve_bench",
+    "precision": "futureduet.bench.precision_check",
 }
 
 

@@ -276,7 +276,53 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--teacher", default=None, help="the wrist teacher the cache was built with (as `train --teacher`)")
     p.add_argument("--num-workers", type=int, default=2, help="loader workers of the real loop (--data)")
     p.add_argument("--no-probe", action="store_true", help="skip the GEMM probe (CPU MFU then stays empty)")
+    p.add_argument("--parallel-runs", type=int, default=1, metavar="N",
+                   help="N independent bench processes at once (one per core: a study's arms side by side); "
+                   "the JSON sums their samples/s")
     return p
+
+
+def _parallel(a, argv: list[str]) -> int:
+    """Run N copies of this bench at once, each its own process, and sum their throughput."""
+    import subprocess
+    import tempfile
+
+    def without(args: list[str], opt: str, has_value: bool) -> list[str]:
+        out, skip = [], False
+        for x in args:
+            if skip:
+                skip = False
+            elif x == opt:
+                skip = has_value
+            elif not x.startswith(opt + "="):
+                out.append(x)
+        return out
+
+    base = [*without(without(argv, "--parallel-runs", True), "--out", True), "--no-probe"]
+    load_before = list(os.getloadavg())
+    with tempfile.TemporaryDirectory(prefix="bench_parallel_") as tmp:
+        outs = [Path(tmp) / f"run{i}.json" for i in range(a.parallel_runs)]
+        procs = [subprocess.Popen([sys.executable, "-m", "futureduet", "bench", "train", *base, "--out", str(o)])
+                 for o in outs]
+        codes = [p.wait() for p in procs]
+        if any(codes):
+            print(f"futureduet bench train --parallel-runs: a run failed (exit codes {codes})", file=sys.stderr)
+            return max(codes)
+        runs = [json.loads(o.read_text()) for o in outs]
+    for r in runs:
+        r.pop("gemm_probe", None)
+    total = sum(r["samples_per_s"] for r in runs)
+    result = {**runs[0], "parallel_runs": a.parallel_runs, "samples_per_s": total,
+              "step_time_s": statistics.median(r["step_time_s"] for r in runs),
+              "per_run": [{"step_time_s": r["step_time_s"], "samples_per_s": r["samples_per_s"]} for r in runs],
+              "loadavg_before": load_before, "loadavg_after": list(os.getloadavg()), "mfu": None,
+              "mfu_basis": "not computed for parallel runs (one probe per process would disturb the others)"}
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    print(f"{result['config']}: {a.parallel_runs} runs at once, {total:.2f} samples/s in all, median "
+          f"{result['step_time_s'] * 1e3:.0f} ms/step -> {out}")
+    return 0
 
 
 def summarize(directory: str | Path) -> str:
@@ -320,6 +366,8 @@ def main(argv: list[str]) -> int:
         return 2
     a = _parser().parse_args(rest)
     a.overrides = overrides
+    if a.parallel_runs > 1:
+        return _parallel(a, argv)
     if a.device == "cpu":
         torch.set_num_threads(a.threads)
     try:

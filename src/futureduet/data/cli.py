@@ -11,10 +11,12 @@ Exit code 2 with a one-line reason (naming episode and file) for bad input.
 from __future__ import annotations
 
 import argparse
+import difflib
 import sys
 from dataclasses import dataclass
+from typing import Annotated
 
-from tyro.conf import Positional
+import tyro
 
 from futureduet.configs import ConfigError, FutureDuetConfig
 from futureduet.data.errors import DataError
@@ -25,7 +27,7 @@ from futureduet.data.normalization import NormStatsError
 class StatsArgs:
     """Normalisation statistics of a dataset (written to DATASET/meta/norm_stats.json by default)."""
 
-    dataset: Positional[str]
+    dataset: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="DATASET")]
     model: FutureDuetConfig
     config: str = "tiny"  # preset or config.json whose action_key/state_key to use
     action_key: str | None = None  # default: the config's action_key
@@ -84,6 +86,11 @@ COMMANDS = {"stats": _stats, "show": _show, "convert": _convert}
 
 
 def main(argv: list[str]) -> int:
+    if argv and argv[0] not in COMMANDS and not argv[0].startswith("-"):
+        close = difflib.get_close_matches(argv[0], list(COMMANDS), n=1)
+        if close:
+            print(f"futureduet data: unknown command '{argv[0]}'. Did you mean '{close[0]}'?", file=sys.stderr)
+            return 2
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
         print(__doc__.strip(), file=sys.stderr if argv and argv[0] not in ("-h", "--help") else sys.stdout)
         return 0 if argv and argv[0] in ("-h", "--help") else 2

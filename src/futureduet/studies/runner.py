@@ -6,7 +6,8 @@ Layout of OUT (every stage resumes; re-running the same command continues where 
     OUT/teacher/                  embedded V-JEPA-style teacher (only if an arm needs it)
     OUT/caches/<fingerprint>/     target caches, shared by arms whose cached targets agree
     OUT/arms/<arm>/seed_<s>/      config.json, run/ (training, deployed/), eval/ (results.json),
-                                  deployed_cost.json, timings.json, result.json, status.json
+                                  deployed_cost.json, timings.json, result.json, status.json,
+                                  job.log (the job's output when jobs run in parallel)
     OUT/study.json, study.md, study.png
     OUT/readout/                  with --readout-queries N: `diagnose readout` over the arms
 
@@ -304,7 +305,7 @@ class Study:
                     try:
                         rows[(arm.name, seed)] = f.result()
                     except Exception as e:  # noqa: BLE001 - the other jobs carry on; a re-run resumes this one
-                        failed.append(f"arm {arm.name} seed {seed}: {type(e).__name__}: {e}")
+                        failed.append(f"arm {arm.name} seed {seed}: {e}")
                         print(f"study {self.spec.name}: {failed[-1]}", file=sys.stderr, flush=True)
                         for p in pending:
                             p.cancel()  # start nothing new; the running jobs finish
@@ -370,8 +371,27 @@ def _job_init(threads: int) -> None:
 
 
 def _job(cfg: StudyConfig, arm: str, seed: int) -> dict:
+    """One job in a job process; its output goes to the job's job.log, so the study's console holds
+    only the progress lines (two trainings' logs interleaved line by line would be unreadable)."""
     s = Study(dataclasses.replace(cfg, budget_hours=None))  # the parent already applied the budget
-    return s.run_arm(s.spec.arm(arm), seed)
+    a = s.spec.arm(arm)
+    d = s.run_dir(a, seed)
+    d.mkdir(parents=True, exist_ok=True)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    with (d / "job.log").open("a") as log:
+        os.dup2(log.fileno(), 1)  # the file descriptors, so native libraries' output lands there too
+        os.dup2(log.fileno(), 2)
+    try:
+        return s.run_arm(a, seed)
+    except Exception as e:  # noqa: BLE001 - re-raised, named, with where its traceback is
+        import traceback
+
+        traceback.print_exc()  # into job.log
+        raise RuntimeError(f"{type(e).__name__}: {e} (log: {d / 'job.log'})") from None
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
 
 
 def deployed_cost(deployed: Path, runs: int = 10) -> dict:

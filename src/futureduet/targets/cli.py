@@ -14,12 +14,14 @@ problems, 2 bad input.
 
 from __future__ import annotations
 
+import difflib
 import json
 import sys
 import time
 from dataclasses import dataclass
+from typing import Annotated
 
-from tyro.conf import Positional
+import tyro
 
 from futureduet.configs import ConfigError, FutureDuetConfig
 from futureduet.configs.overrides import parse_command
@@ -51,11 +53,11 @@ class BuildArgs:
 class VerifyArgs:
     """Check a cache before training: complete, uncorrupted and (given --config/--data) current."""
 
-    cache: Positional[str]
+    cache: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="CACHE")]
     model: FutureDuetConfig
     config: str | None = None  # also check the cache is current for this config
     data: str | None = None  # also check the cache is current for this dataset
-    teacher: str | None = None
+    teacher: str | None = None  # the teacher the cache was built with (as `cache --teacher`)
     checksum: bool = True  # --no-checksum: sizes and fingerprints only, no sha256 pass
 
 
@@ -63,7 +65,7 @@ class VerifyArgs:
 class ShowArgs:
     """One PNG contact sheet of an episode and its cached targets."""
 
-    path: Positional[str]  # cache or dataset directory
+    path: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="CACHE|DATASET")]  # cache or dataset directory
     episode: int
     out: str
     model: FutureDuetConfig
@@ -94,10 +96,17 @@ def _build(argv: list[str]) -> int:
     return 0
 
 
+def _model_needs_config(argv: list[str], a, prog: str) -> None:
+    # These commands check against (or draw with) a model only when --config names one.
+    if a.config is None and any(w.startswith("--model.") for w in argv):
+        raise ConfigError(f"{prog}: --model.<field> overrides need --config NAME (the model they change)")
+
+
 def _verify(argv: list[str]) -> int:
     from futureduet.targets.build import verify_cache
 
     a = parse_command(VerifyArgs, argv, prog="futureduet cache verify", description=VerifyArgs.__doc__)
+    _model_needs_config(argv, a, "cache verify")
     problems = verify_cache(a.cache, a.model if a.config else None, a.data, checksum=a.checksum)
     if problems:
         print(f"cache {a.cache}: {len(problems)} problem(s)", file=sys.stderr)
@@ -112,14 +121,23 @@ def _show(argv: list[str]) -> int:
     from futureduet.targets.show import show_episode
 
     a = parse_command(ShowArgs, argv, prog="futureduet cache show", description=ShowArgs.__doc__)
+    _model_needs_config(argv, a, "cache show")
     out = show_episode(a.path, a.episode, a.out, cache=a.cache, config=a.model if a.config else None, rows=a.rows)
     print(f"wrote {out}")
     return 0
 
 
+VERBS = ("build", "verify", "show")
+
+
 def main(argv: list[str]) -> int:
     argv = list(argv)
-    verb, rest = (argv[0], argv[1:]) if argv and argv[0] in ("build", "verify", "show") else ("build", argv)
+    if argv and not argv[0].startswith("-") and argv[0] not in VERBS:  # `cache verfy ...`
+        close = difflib.get_close_matches(argv[0], VERBS, n=1)
+        hint = f" Did you mean '{close[0]}'?" if close else f" (verbs: {', '.join(VERBS)}; build takes only options)"
+        print(f"futureduet cache: unknown verb '{argv[0]}'.{hint}", file=sys.stderr)
+        return 2
+    verb, rest = (argv[0], argv[1:]) if argv and argv[0] in VERBS else ("build", argv)
     try:
         return {"build": _build, "verify": _verify, "show": _show}[verb](rest)
     except (ConfigError, DataError, FileNotFoundError) as e:

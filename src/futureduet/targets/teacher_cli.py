@@ -9,6 +9,7 @@ Then: `futureduet cache --config tiny --data DATASET --teacher DIR --out CACHE`,
 
 from __future__ import annotations
 
+import difflib
 import json
 import sys
 from dataclasses import dataclass
@@ -38,6 +39,9 @@ class PretrainArgs:
 
 
 def main(argv: list[str]) -> int:
+    if argv and argv[0] not in ("pretrain", "-h", "--help") and difflib.get_close_matches(argv[0], ["pretrain"]):
+        print(f"futureduet teacher: unknown command '{argv[0]}'. Did you mean 'pretrain'?", file=sys.stderr)
+        return 2
     if not argv or argv[0] != "pretrain":
         print(__doc__.strip(), file=sys.stderr)
         return 2 if argv and argv[0] not in ("-h", "--help") else 0

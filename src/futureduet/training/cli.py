@@ -45,9 +45,10 @@ def parse_args(argv: list[str]):
 
     import tyro
 
-    from futureduet.configs.overrides import load_config, with_teacher
+    from futureduet.configs.overrides import load_config, refuse_set, with_teacher
     from futureduet.training.config import TrainConfig
 
+    refuse_set(list(argv), "futureduet train")
     name, rest = _pop_option(list(argv), "--config")
     teacher, rest = _pop_option(rest, "--teacher")
     out, _ = _pop_option(list(rest), "--out")

@@ -1,0 +1,85 @@
+"""`futureduet bench precision DIR`: does bf16 train like fp32? The summary of
+scripts/precision_equivalence.sh's runs (DIR/<precision>/seed_<s>/run and .../eval).
+
+The loss curve of each run is cut into `--windows` equal spans of steps and averaged per span
+(one step's loss is mostly flow-matching noise). bf16 "trains the same" where every span's mean
+of every bf16 run lies inside the fp32 runs' seed-to-seed range of that span, widened by
+`--slack` of the range (with one fp32 seed there is no range: the summary says so). Success on
+the evaluation suite is listed per run beside the fp32 mean. Writes DIR/summary.json and prints
+a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+from pathlib import Path
+
+
+def _curve(metrics: Path, key: str, windows: int) -> list[float]:
+    rows = [json.loads(line) for line in metrics.read_text().splitlines() if line.strip()]
+    vals = [r[key] for r in rows if key in r and isinstance(r[key], (int, float))]
+    if len(vals) < windows:
+        raise ValueError(f"{metrics}: {len(vals)} logged steps cannot fill {windows} windows")
+    n = len(vals) // windows
+    return [statistics.fmean(vals[i * n:(i + 1) * n]) for i in range(windows)]
+
+
+def summarize(root: Path, key: str = "total", windows: int = 10, slack: float = 0.1) -> dict:
+    runs: dict[str, dict[int, dict]] = {}
+    for metrics in sorted(root.glob("*/seed_*/run/metrics.jsonl")):
+        prec, seed = metrics.parts[-4], int(metrics.parts[-3].removeprefix("seed_"))
+        res = metrics.parent.parent / "eval" / "results.json"
+        runs.setdefault(prec, {})[seed] = {
+            "curve": _curve(metrics, key, windows),
+            "success": json.loads(res.read_text())["mean_success"] if res.is_file() else None}
+    if "no" not in runs or "bf16" not in runs:
+        raise ValueError(f"{root}: needs runs of both precisions (no/seed_*/run and bf16/seed_*/run)")
+    fp = list(runs["no"].values())
+    lo = [min(r["curve"][w] for r in fp) for w in range(windows)]
+    hi = [max(r["curve"][w] for r in fp) for w in range(windows)]
+    pad = [slack * (h - lo_) for lo_, h in zip(lo, hi)]
+    outside = {seed: [w for w in range(windows) if not lo[w] - pad[w] <= r["curve"][w] <= hi[w] + pad[w]]
+               for seed, r in runs["bf16"].items()}
+    succ = {p: {s: r["success"] for s, r in rs.items()} for p, rs in runs.items()}
+    fp_succ = [v for v in succ["no"].values() if v is not None]
+    return {
+        "key": key, "windows": windows, "slack": slack, "fp32_seeds": sorted(runs["no"]),
+        "bf16_seeds": sorted(runs["bf16"]), "fp32_range": [lo, hi],
+        "curves": {p: {s: r["curve"] for s, r in rs.items()} for p, rs in runs.items()},
+        "bf16_windows_outside_fp32_range": outside,
+        "verdict": ("one fp32 seed: no seed-to-seed range to compare against" if len(fp) < 2 else
+                    "bf16 within the fp32 seed spread" if not any(outside.values()) else
+                    "bf16 leaves the fp32 seed spread"),
+        "success": succ, "fp32_mean_success": statistics.fmean(fp_succ) if fp_succ else None,
+    }
+
+
+def table(s: dict) -> str:
+    lines = [f"| run | {' | '.join(f'w{w}' for w in range(s['windows']))} | success |",
+             "|---|" + "---:|" * (s["windows"] + 1)]
+    for p, curves in s["curves"].items():
+        for seed, c in curves.items():
+            succ = s["success"][p][seed]
+            lines.append(f"| {p} seed {seed} | {' | '.join(f'{v:.3f}' for v in c)} | "
+                         f"{'-' if succ is None else f'{succ:.2f}'} |")
+    return "\n".join(lines) + f"\n\n{s['verdict']}"
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="futureduet bench precision", description=__doc__.split("\n")[0])
+    p.add_argument("dir", help="the output folder of scripts/precision_equivalence.sh")
+    p.add_argument("--key", default="total", help="loss term to compare (metrics.jsonl key)")
+    p.add_argument("--windows", type=int, default=10)
+    p.add_argument("--slack", type=float, default=0.1)
+    a = p.parse_args(argv)
+    try:
+        s = summarize(Path(a.dir), a.key, a.windows, a.slack)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"futureduet bench precision: error: {e}", file=sys.stderr)
+        return 2
+    (Path(a.dir) / "summary.json").write_text(json.dumps(s, indent=2))
+    print(table(s))
+    return 0
