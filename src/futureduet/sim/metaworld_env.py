@@ -4,8 +4,8 @@ Conventions (docs/interfaces.md, docs/benchmark.md):
 * action (4,): hand xyz delta (scaled by Meta-World's action_scale 1/100 m) + gripper effort,
   clipped to [-1, 1];
 * state (4,): hand xyz (m, world) + gripper opening (Meta-World's normalised finger distance);
-* main camera `corner` and wrist camera `gripperPOV`; both are rendered rotated by 180 degrees
-  and are turned upright by the CameraRig;
+* main camera `corner`, re-posed to `MAIN_VIEW` (front right, framed on the workspace), and wrist
+  camera `gripperPOV`; both are rendered rotated by 180 degrees and turned upright by the CameraRig;
 * success is Meta-World's `info["success"]`; episodes stop at the first success (the standard
   protocol counts success at any step) or at the task's `max_steps`.
 
@@ -26,6 +26,27 @@ from futureduet.sim.randomize import subtree_geoms
 _SKELETON = ["right_arm_base_link", "right_l0", "right_l1", "right_l2", "right_l3", "right_l4",
              "right_l5", "right_l6", "hand", "leftpad", "rightpad"]
 _EDGES = [(i, i + 1) for i in range(8)] + [(8, 9), (8, 10)]
+
+# (camera position, point it looks at), world frame (m): the embedded benchmark's main view.
+MAIN_VIEW = ((0.65, 0.2, 0.75), (0.0, 0.72, 0.12))
+
+
+def look_at(pos, target) -> tuple[np.ndarray, np.ndarray]:
+    """MuJoCo camera (pos, quat) at `pos` looking at `target`, world z up in the image.
+
+    The image comes out rotated by 180 degrees, as Meta-World's own cameras do (the CameraRig
+    turns every `rotate180` camera upright), so the x/y axes are negated here."""
+    import mujoco
+
+    pos, target = np.asarray(pos, dtype=np.float64), np.asarray(target, dtype=np.float64)
+    z = pos - target  # a MuJoCo camera looks along its -z axis
+    z /= np.linalg.norm(z)
+    x = np.cross([0.0, 0.0, 1.0], z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.stack([-x, -y, z], 1).flatten())
+    return pos, quat
 
 
 class MetaWorldEnv(BenchEnv):
@@ -51,10 +72,11 @@ class MetaWorldEnv(BenchEnv):
         self.expert = ENV_POLICY_MAP[self.task.env_name]()
         self.model, self.data = self.env.model, self.env.data
         m = self.model
-        # Move the scene camera 20% of the way to the workspace centre: at 64x64 the stock view
-        # leaves the objects a few pixels wide.
+        # The scene camera looks at the workspace from the front right, framed so that every
+        # mw10 task's objects and expert trajectory stay in view: at 64x64 the stock `corner` view
+        # left the push puck about 2 px wide (docs/recipe.md, "main view").
         cam = m.camera(self.main_camera).id
-        m.cam_pos[cam] += 0.2 * (np.array([0.0, 0.65, 0.1]) - m.cam_pos[cam])
+        m.cam_pos[cam], m.cam_quat[cam] = look_at(*MAIN_VIEW)
         # Hide the bookkeeping sites (end-effector markers, start points) but keep goal markers:
         # in goal-conditioned tasks the marker is the only way an image shows where the goal is.
         keep = {"goal", "mug_goal"}
