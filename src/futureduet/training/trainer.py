@@ -7,12 +7,21 @@ Determinism (what makes `--resume` bit-for-bit on CPU): the flow-matching noise 
 step s on rank r come from a generator seeded with (seed, s, micro-batch, r), the data position is
 (epoch, batch) over a (seed, epoch) permutation, and the model is built from `seed` before any
 other draw. So a resumed run recomputes exactly what the uninterrupted run would have.
+
+Layout: `train(cfg)` is `Trainer(cfg).fit()`. `Trainer.__init__` does the setup (`_setup`: model,
+data stream, optimiser; `_resume`: state from a checkpoint), `fit` owns the exit codes and runs
+`_loop`, whose one step is `train_step` (micro-batches in `_accumulate`, clip, NaN guard, optimiser,
+EMA, schedule); `_after_step` logs, saves (`save`) and evaluates (`export` + the eval hook) on their
+periods, `_finish` does the last save, export, eval and summary. tests/training/test_golden.py pins
+the numbers this computes.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -103,216 +112,312 @@ def train(cfg: TrainConfig, on_step=None) -> int:
 
     `on_step(step)`, if given, is called at the top of every loop iteration (`bench train --data`
     times the whole loop with it: data, logging, digests, EMA, guard and saves included)."""
-    from accelerate import Accelerator
-    from accelerate.utils import DistributedType, gather_object
+    return Trainer(cfg).fit(on_step=on_step)
 
-    cfg.validate()
-    run = Path(cfg.out)
-    ckpt_root = run / "checkpoints"
+
+@dataclass
+class StepResult:
+    """What one optimiser step reports to the loop (`Trainer.train_step`)."""
+
+    ok: bool  # the optimiser stepped; False: a non-finite step the guard skipped
+    losses: dict[str, float]  # each term's mean over micro-batches and processes
+    grad_norm: float  # NaN when not measured (a bad step, or DeepSpeed before its first step)
+    lr: float  # the learning rate this step used
+    digests: list[str] = field(default_factory=list)  # one per micro-batch (resume checks)
+
+
+def _accelerator(cfg: TrainConfig):
+    """(Accelerator, why this precision) for this process."""
     import os
+
+    from accelerate import Accelerator
+    from accelerate.utils import DistributedDataParallelKwargs
 
     # Several processes without CUDA (gloo on CPU): Accelerate only picks MULTI_CPU when told cpu=True.
     multi_cpu = not torch.cuda.is_available() and int(os.environ.get("WORLD_SIZE", "1")) > 1
-    from accelerate.utils import DistributedDataParallelKwargs
-
     ddp = DistributedDataParallelKwargs(find_unused_parameters=cfg.ddp_find_unused)
     precision, precision_why = _mixed_precision(cfg)
-    acc = Accelerator(mixed_precision=precision, cpu=multi_cpu, kwargs_handlers=[ddp])
-    rank, world, main = acc.process_index, acc.num_processes, acc.is_main_process
-    sharded = acc.distributed_type in (DistributedType.FSDP, DistributedType.DEEPSPEED)
+    return Accelerator(mixed_precision=precision, cpu=multi_cpu, kwargs_handlers=[ddp]), precision_why
 
-    resume = None
-    if cfg.resume:
-        point = ck.find_resume_point(run)
-        resume = ck.read_checkpoint(point)
-        saved = TrainConfig.from_dict(resume["train_config"])
-        diff = [d for d in resume_mismatches(saved, cfg) if not d.startswith("steps:")]
-        if saved.steps != cfg.steps and acc.is_main_process:
-            print(f"warning: --steps {saved.steps} -> {cfg.steps}: the LR schedule is re-laid over the new total "
-                  "(the run no longer matches an uninterrupted one)", file=sys.stderr)
-        if diff:
-            raise ck.ResumeError(f"--resume {run}: the run was started with a different config:\n  - "
-                                 + "\n  - ".join(diff) + "\n(only steps, stop_at and logging/eval fields may change)")
-    elif ck.latest_checkpoint(ckpt_root) is not None:
-        raise ck.ResumeError(f"{run} already holds checkpoints: pass --resume to continue it, or choose another --out")
-    if main:
-        ck.clean_stale(ckpt_root)
-        run.mkdir(parents=True, exist_ok=True)
-        cfg.save(run / "train_config.json")
 
-    torch.manual_seed(cfg.seed)  # same initial weights on every rank (DDP also broadcasts rank 0's)
-    model = cfg.model.create_model()
-    frozen = freeze_frozen_parts(model)
-    model.gradient_checkpointing = cfg.gradient_checkpointing
-    stream = BatchStream(cfg.model, batch_size=cfg.batch_size, seed=cfg.seed, rank=rank, world=world,
-                         data=cfg.data, cache=cfg.cache, norm_stats=cfg.norm_stats, num_workers=cfg.num_workers,
-                         fake_pool=cfg.fake_pool)
-    model.norm_stats = stream.norm_stats if stream.norm_stats is not None else identity_norm_stats(cfg.model)
-    start_step, samples_seen = 0, 0
-    if resume is not None:
-        ck_model = resume["model"]
-        model.load_state_dict(ck_model, strict=True)
-    wrapper = LossModule(model).train()
-    optimizer = build_optimizer(model, cfg)
-    scheduler = build_scheduler(optimizer, cfg)
-    ema = EMA(model, cfg.ema_decay) if cfg.ema_decay else None
-    if acc.distributed_type == DistributedType.DEEPSPEED:
-        # We shard the data ourselves, so DeepSpeed cannot read the micro-batch size off a loader.
-        acc.state.deepspeed_plugin.deepspeed_config["train_micro_batch_size_per_gpu"] = cfg.batch_size
-    wrapper, optimizer = acc.prepare(wrapper, optimizer)
-    guard = BadStepGuard(cfg.max_bad_steps)
-    if resume is not None:
+def _read_resume_point(cfg: TrainConfig, run: Path, main: bool) -> tuple[dict | None, Path | None]:
+    """(checkpoint, its folder) to continue with `--resume`, else (None, None); a ResumeError when the
+    saved config differs in a field that changes what is computed, or when a fresh run would mix
+    with checkpoints already in RUN."""
+    if not cfg.resume:
+        if ck.latest_checkpoint(run / "checkpoints") is not None:
+            raise ck.ResumeError(f"{run} already holds checkpoints: pass --resume to continue it, or choose another --out")
+        return None, None
+    point = ck.find_resume_point(run)
+    resume = ck.read_checkpoint(point)
+    saved = TrainConfig.from_dict(resume["train_config"])
+    diff = [d for d in resume_mismatches(saved, cfg) if not d.startswith("steps:")]
+    if saved.steps != cfg.steps and main:
+        print(f"warning: --steps {saved.steps} -> {cfg.steps}: the LR schedule is re-laid over the new total "
+              "(the run no longer matches an uninterrupted one)", file=sys.stderr)
+    if diff:
+        raise ck.ResumeError(f"--resume {run}: the run was started with a different config:\n  - "
+                             + "\n  - ".join(diff) + "\n(only steps, stop_at and logging/eval fields may change)")
+    return resume, point
+
+
+class Trainer:
+    """One `futureduet train` invocation: `Trainer(cfg)` sets the run up (and resumes it), `fit()`
+    runs the steps and ends it.
+
+    Setup order matters for determinism: the model is built right after `torch.manual_seed(seed)`,
+    before any other draw (module docstring)."""
+
+    def __init__(self, cfg: TrainConfig):
+        from accelerate.utils import DistributedType
+
+        cfg.validate()
+        self.cfg = cfg
+        self.run = Path(cfg.out)
+        self.ckpt_root = self.run / "checkpoints"
+        self.acc, self.precision_why = _accelerator(cfg)
+        acc = self.acc
+        self.rank, self.world, self.main = acc.process_index, acc.num_processes, acc.is_main_process
+        self.sharded = acc.distributed_type in (DistributedType.FSDP, DistributedType.DEEPSPEED)
+        resume, point = _read_resume_point(cfg, self.run, self.main)
+        if self.main:
+            ck.clean_stale(self.ckpt_root)
+            self.run.mkdir(parents=True, exist_ok=True)
+            cfg.save(self.run / "train_config.json")
+        self._setup(resume["model"] if resume is not None else None)
+        self.step = self.samples_seen = 0
+        if resume is not None:
+            self._resume(resume, point)
+        self.last_saved = self.step
+        self.log = RunLogger(self.run, enabled=self.main, start_step=self.step, total_steps=cfg.steps,
+                             progress=cfg.progress, tensorboard=cfg.tensorboard, wandb=cfg.wandb,
+                             wandb_project=cfg.wandb_project, config=cfg.to_dict())
+        self._write_header()
+
+    # ------------------------------------------------------------------ setup and resume
+    def _setup(self, model_state: dict | None) -> None:
+        """Model (seeded), data stream, optimiser, schedule, EMA and NaN guard, prepared by Accelerate."""
+        from accelerate.utils import DistributedType
+
+        cfg, acc = self.cfg, self.acc
+        torch.manual_seed(cfg.seed)  # same initial weights on every rank (DDP also broadcasts rank 0's)
+        model = cfg.model.create_model()
+        self.frozen = freeze_frozen_parts(model)
+        model.gradient_checkpointing = cfg.gradient_checkpointing
+        self.stream = BatchStream(cfg.model, batch_size=cfg.batch_size, seed=cfg.seed, rank=self.rank,
+                                  world=self.world, data=cfg.data, cache=cfg.cache, norm_stats=cfg.norm_stats,
+                                  num_workers=cfg.num_workers, fake_pool=cfg.fake_pool)
+        stats = self.stream.norm_stats
+        model.norm_stats = stats if stats is not None else identity_norm_stats(cfg.model)
+        if model_state is not None:
+            model.load_state_dict(model_state, strict=True)
+        self.model = model
+        wrapper = LossModule(model).train()
+        optimizer = build_optimizer(model, cfg)
+        self.scheduler = build_scheduler(optimizer, cfg)
+        self.ema = EMA(model, cfg.ema_decay) if cfg.ema_decay else None
+        if acc.distributed_type == DistributedType.DEEPSPEED:
+            # We shard the data ourselves, so DeepSpeed cannot read the micro-batch size off a loader.
+            acc.state.deepspeed_plugin.deepspeed_config["train_micro_batch_size_per_gpu"] = cfg.batch_size
+        self.wrapper, self.optimizer = acc.prepare(wrapper, optimizer)
+        self.trainable = [p for p in self.wrapper.parameters() if p.requires_grad]
+        self.guard = BadStepGuard(cfg.max_bad_steps)
+
+    def _resume(self, resume: dict, point: Path) -> None:
+        """Optimiser, schedule, data position, step counters, guard, RNG and EMA from a checkpoint."""
         st = resume["trainer_state"]
-        if not sharded:
-            optimizer.load_state_dict(resume["optimizer"])
+        if not self.sharded:
+            self.optimizer.load_state_dict(resume["optimizer"])
         elif (point / "accelerate_state").is_dir():
-            acc.load_state(str(point / "accelerate_state"))
-        scheduler.load_state_dict(st["scheduler"])
-        stream.load_state(st["data"])
-        start_step, samples_seen = int(st["step"]), int(st["samples_seen"])
-        guard.consecutive = int(st.get("bad_steps", 0))
-        guard.total = int(st.get("bad_steps_total", 0))
-        ck.restore_rng(resume["rng"], rank)
-        if ema is not None and resume["ema"] is not None:
-            ema.load_state_dict(resume["ema"])
-        if int(st.get("world_size", world)) != world:
-            acc.print(f"warning: resuming a {st['world_size']}-process run on {world}: the data order changes")
-    del resume
+            self.acc.load_state(str(point / "accelerate_state"))
+        self.scheduler.load_state_dict(st["scheduler"])
+        self.stream.load_state(st["data"])
+        self.step, self.samples_seen = int(st["step"]), int(st["samples_seen"])
+        self.guard.consecutive = int(st.get("bad_steps", 0))
+        self.guard.total = int(st.get("bad_steps_total", 0))
+        ck.restore_rng(resume["rng"], self.rank)
+        if self.ema is not None and resume["ema"] is not None:
+            self.ema.load_state_dict(resume["ema"])
+        if int(st.get("world_size", self.world)) != self.world:
+            self.acc.print(f"warning: resuming a {st['world_size']}-process run on {self.world}: the data order changes")
 
-    log = RunLogger(run, enabled=main, start_step=start_step, total_steps=cfg.steps, progress=cfg.progress,
-                    tensorboard=cfg.tensorboard, wandb=cfg.wandb, wandb_project=cfg.wandb_project,
-                    config=cfg.to_dict())
-    n_train = sum(p.numel() for p in model.parameters() if p.requires_grad)
-    log.write(f"futureduet train: {cfg.model.name}, {n_train / 1e6:.2f}M trainable params (frozen: {', '.join(frozen)}), "
-              f"{world} process(es) x batch {cfg.batch_size} x accum {cfg.grad_accum}, "
-              f"{'fake batches' if stream.fake else cfg.data}, precision {acc.mixed_precision} ({precision_why}), "
-              f"engine {acc.distributed_type.value}; steps {start_step}->{cfg.final_step} of {cfg.steps}")
+    def _write_header(self) -> None:
+        cfg, acc = self.cfg, self.acc
+        n_train = sum(p.numel() for p in self.model.parameters() if p.requires_grad)
+        self.log.write(
+            f"futureduet train: {cfg.model.name}, {n_train / 1e6:.2f}M trainable params (frozen: {', '.join(self.frozen)}), "
+            f"{self.world} process(es) x batch {cfg.batch_size} x accum {cfg.grad_accum}, "
+            f"{'fake batches' if self.stream.fake else cfg.data}, precision {acc.mixed_precision} ({self.precision_why}), "
+            f"engine {acc.distributed_type.value}; steps {self.step}->{cfg.final_step} of {cfg.steps}")
 
-    def save(step: int) -> None:
-        state_dict = acc.get_state_dict(wrapper) if sharded else None
-        rng = gather_object([ck.capture_rng()]) if world > 1 else [ck.capture_rng()]
+    # ------------------------------------------------------------------ the loop
+    def fit(self, on_step=None) -> int:
+        """Steps until `final_step`, a stop request or a fault, then the last save, export and eval;
+        returns the exit code. Faults end the run with their code (the last checkpoint stays)."""
+        try:
+            code = self._loop(on_step)
+        except NonFiniteLoss as e:
+            self.log.write(f"error: {e}")
+            self.log.close()
+            return EXIT_NONFINITE
+        except RuntimeError as e:
+            if not is_oom(e):
+                raise
+            print(f"futureduet train: {e}\n\n{MEMORY_SWITCHES}", file=sys.stderr)
+            self.log.close()
+            return EXIT_OOM
+        except KeyboardInterrupt:  # second Ctrl-C: leave at once, the last checkpoint stays
+            self.log.close()
+            return EXIT_INTERRUPTED
+        return self._finish(code)
+
+    def _loop(self, on_step) -> int:
+        cfg = self.cfg
+        with StopRequest() as stop:
+            while self.step < cfg.final_step:
+                if on_step is not None:
+                    on_step(self.step)
+                if stop.requested:
+                    return EXIT_INTERRUPTED
+                result = self.train_step(self.step)
+                self.step += 1
+                self.samples_seen += cfg.batch_size * cfg.grad_accum * self.world
+                self._after_step(result)
+        return EXIT_OK
+
+    def train_step(self, step: int) -> StepResult:
+        """Optimiser step `step`: grad_accum micro-batches forward + backward, gradient clipping, the
+        guard's one verdict, then optimiser and EMA (a bad step skips both). The schedule advances
+        either way, so the step count is the schedule position."""
+        losses, digests, bad = self._accumulate(step)
+        gnorm, lr_used = float("nan"), self.scheduler.get_last_lr()[0]
+        if not bad:
+            # DeepSpeed clips inside its engine (gradient_clipping in the config) and may
+            # report no norm before its first step: None is then logged as NaN, not a bad step.
+            norm = self.acc.clip_grad_norm_(self.trainable, self.cfg.grad_clip) if self.cfg.grad_clip > 0 else None
+            gnorm = float(norm) if norm is not None else float("nan")
+            if norm is not None:
+                bad = self.guard.non_finite({"grad_norm": gnorm})
+        ok = self.guard.record(step + 1, bad)  # one verdict per step, whatever made it bad
+        if not ok:
+            self.log.write(self.guard.last_message)
+        if ok:
+            self.optimizer.step()
+            if self.ema is not None:
+                self.ema.update(self.acc.unwrap_model(self.wrapper).model)
+        self.optimizer.zero_grad(set_to_none=True)
+        self.scheduler.step()  # a skipped step still advances the schedule: step count == schedule position
+        return StepResult(ok=ok, losses=losses, grad_norm=gnorm, lr=lr_used, digests=digests)
+
+    def _accumulate(self, step: int) -> tuple[dict[str, float], list[str], dict]:
+        """Forward + backward of every micro-batch of `step`: (mean losses, batch digests, the
+        non-finite terms that stopped it, empty if none)."""
+        cfg, acc = self.cfg, self.acc
+        sums: dict[str, float] = {}
+        digests, bad = [], {}
+        for micro in range(cfg.grad_accum):
+            batch = {k: v.to(acc.device, non_blocking=True) for k, v in self.stream.next(step, micro).items()}
+            digests.append(batch_digest(batch))
+            gen = torch.Generator().manual_seed(_step_seed(cfg.seed, step, micro, self.rank))
+            sync = micro == cfg.grad_accum - 1
+            with acc.no_sync(self.wrapper) if not sync and self.world > 1 else contextlib.nullcontext():
+                with acc.autocast():
+                    losses = self.wrapper(batch, generator=gen)
+                # Reduce before backward so every rank takes the same skip decision (a rank
+                # that skipped backward alone would hang the others' all-reduce).
+                keys = sorted(losses)
+                vals = acc.reduce(torch.stack([losses[k].detach().float() for k in keys]), "mean")
+                vals = dict(zip(keys, vals.tolist()))
+                bad = self.guard.non_finite(vals)
+                if bad:
+                    break
+                acc.backward(losses["total"] / cfg.grad_accum)
+            for k, v in vals.items():
+                sums[k] = sums.get(k, 0.0) + v / cfg.grad_accum
+        return sums, digests, bad
+
+    def _after_step(self, result: StepResult) -> None:
+        """Log, save and evaluate when their period falls on the step just taken."""
+        cfg, step = self.cfg, self.step
+        if result.ok and (step % cfg.log_every == 0 or step == cfg.final_step):
+            self._log_step(result)
+        # No save inside a streak of skipped steps: the last good checkpoint stays the newest.
+        if (step % cfg.save_every == 0 or step == cfg.final_step) and self.guard.consecutive == 0:
+            self.save(step)
+            self.last_saved = step
+        if cfg.eval_every and step % cfg.eval_every == 0 and step != cfg.final_step:
+            _periodic_eval(cfg, self.export(), step, self.log)
+            self.acc.wait_for_everyone()
+
+    def _log_step(self, result: StepResult) -> None:
+        from accelerate.utils import gather_object
+
+        cfg, guard = self.cfg, self.guard
+        all_digests = gather_object(result.digests) if self.world > 1 else result.digests
+        row = {**result.losses, "lr": result.lr, "grad_norm": result.grad_norm, "epoch": self.stream.epoch,
+               "skipped_steps": guard.total, "skipped_share": guard.total / self.step, "data_digest": all_digests}
+        self.log.log(self.step, row, samples=cfg.batch_size * cfg.grad_accum * self.world * cfg.log_every)
+
+    def _finish(self, code: int) -> int:
+        """The last save (an interrupted run), then on a clean end the export, final eval and summary."""
+        cfg = self.cfg
+        if self.step > self.last_saved:
+            self.save(self.step)
+            self.log.write(f"interrupted at step {self.step}: checkpoint saved; continue with --resume")
+        if code == EXIT_OK:
+            path = self.export()
+            if path is not None:
+                self.log.write(f"exported deployed model to {path}")
+            if cfg.eval_every and self.main and path is not None:
+                _periodic_eval(cfg, path, self.step, self.log)
+            _write_summary(self.acc, self.run, self.wrapper, self.step, self.main, self.world, self.guard)
+        self.acc.wait_for_everyone()
+        self.log.close()
+        self.acc.end_training()
+        return code
+
+    # ------------------------------------------------------------------ save and export
+    def save(self, step: int) -> None:
+        """Checkpoint `step` (every rank takes part: gathers, and shards on FSDP/DeepSpeed)."""
+        from accelerate.utils import gather_object
+
+        acc = self.acc
+        state_dict = acc.get_state_dict(self.wrapper) if self.sharded else None
+        rng = gather_object([ck.capture_rng()]) if self.world > 1 else [ck.capture_rng()]
         # Sharded engines: every rank writes its optimizer shard through Accelerate's own format into
         # a shared staging folder (multi-node needs a shared filesystem), moved in before the rename.
-        shard_dir = ckpt_root / f".tmp-shards-step_{step:08d}"
-        if sharded:
+        shard_dir = self.ckpt_root / f".tmp-shards-step_{step:08d}"
+        if self.sharded:
             acc.save_state(str(shard_dir))
             acc.wait_for_everyone()
-        if main:
-            trainer_state = {"step": step, "samples_seen": samples_seen, "data": stream.state(),
-                             "scheduler": _json_safe(scheduler.state_dict()), "bad_steps": guard.consecutive,
-                             "bad_steps_total": guard.total,
-                             "world_size": world, "epoch": stream.epoch}
+        if self.main:
             rng_flat = {f"{k}_rank{r}": v for r, d in enumerate(rng) for k, v in d.items()}
             sd = {k.removeprefix("model."): v for k, v in state_dict.items()} if state_dict is not None else None
             path = ck.write_checkpoint(
-                ckpt_root, step, model=acc.unwrap_model(wrapper).model, state_dict=sd,
-                optimizer_state={} if sharded else optimizer.state_dict(), trainer_state=trainer_state,
-                train_config=cfg.to_dict(), rng_states=rng_flat,
-                ema_state=ema.state_dict() if ema is not None else None, keep_last=cfg.keep_last,
-                extra_dirs={"accelerate_state": shard_dir} if sharded else None,
+                self.ckpt_root, step, model=acc.unwrap_model(self.wrapper).model, state_dict=sd,
+                optimizer_state={} if self.sharded else self.optimizer.state_dict(),
+                trainer_state=self.trainer_state(step), train_config=self.cfg.to_dict(), rng_states=rng_flat,
+                ema_state=self.ema.state_dict() if self.ema is not None else None, keep_last=self.cfg.keep_last,
+                extra_dirs={"accelerate_state": shard_dir} if self.sharded else None,
             )
-            log.write(f"saved {path}")
+            self.log.write(f"saved {path}")
         acc.wait_for_everyone()
 
-    def export() -> Path | None:
-        if not (main and cfg.export_deployed):
-            return None
-        m = acc.unwrap_model(wrapper).model
-        deployed = ema.copy_into(m) if ema is not None else m.deploy(inplace=False)
-        if ema is not None:
-            deployed = deployed.deploy(inplace=True)
-        return deployed.save_pretrained(run / "deployed")
+    def trainer_state(self, step: int) -> dict:
+        """trainer_state.json of a checkpoint at `step`: what `_resume` reads back."""
+        return {"step": step, "samples_seen": self.samples_seen, "data": self.stream.state(),
+                "scheduler": _json_safe(self.scheduler.state_dict()), "bad_steps": self.guard.consecutive,
+                "bad_steps_total": self.guard.total, "world_size": self.world, "epoch": self.stream.epoch}
 
-    step, last_saved, code = start_step, start_step, EXIT_OK
-    trainable = [p for p in wrapper.parameters() if p.requires_grad]
-    try:
-        with StopRequest() as stop:
-            while step < cfg.final_step:
-                if on_step is not None:
-                    on_step(step)
-                if stop.requested:
-                    code = EXIT_INTERRUPTED
-                    break
-                sums, digests, bad = {}, [], {}
-                for micro in range(cfg.grad_accum):
-                    batch = {k: v.to(acc.device, non_blocking=True) for k, v in stream.next(step, micro).items()}
-                    digests.append(batch_digest(batch))
-                    gen = torch.Generator().manual_seed(_step_seed(cfg.seed, step, micro, rank))
-                    sync = micro == cfg.grad_accum - 1
-                    ctx = acc.no_sync(wrapper) if not sync and world > 1 else _null()
-                    with ctx:
-                        with acc.autocast():
-                            losses = wrapper(batch, generator=gen)
-                        # Reduce before backward so every rank takes the same skip decision (a rank
-                        # that skipped backward alone would hang the others' all-reduce).
-                        keys = sorted(losses)
-                        vals = acc.reduce(torch.stack([losses[k].detach().float() for k in keys]), "mean")
-                        vals = dict(zip(keys, vals.tolist()))
-                        bad = guard.non_finite(vals)
-                        if bad:
-                            break
-                        acc.backward(losses["total"] / cfg.grad_accum)
-                    for k, v in vals.items():
-                        sums[k] = sums.get(k, 0.0) + v / cfg.grad_accum
-                gnorm, lr_used = float("nan"), scheduler.get_last_lr()[0]
-                if not bad:
-                    # DeepSpeed clips inside its engine (gradient_clipping in the config) and may
-                    # report no norm before its first step: None is then logged as NaN, not a bad step.
-                    norm = acc.clip_grad_norm_(trainable, cfg.grad_clip) if cfg.grad_clip > 0 else None
-                    gnorm = float(norm) if norm is not None else float("nan")
-                    if norm is not None:
-                        bad = guard.non_finite({"grad_norm": gnorm})
-                ok = guard.record(step + 1, bad)  # one verdict per step, whatever made it bad
-                if not ok:
-                    log.write(guard.last_message)
-                if ok:
-                    optimizer.step()
-                    if ema is not None:
-                        ema.update(acc.unwrap_model(wrapper).model)
-                optimizer.zero_grad(set_to_none=True)
-                scheduler.step()  # a skipped step still advances the schedule: step count == schedule position
-                step += 1
-                samples_seen += cfg.batch_size * cfg.grad_accum * world
-                if ok and (step % cfg.log_every == 0 or step == cfg.final_step):
-                    all_digests = gather_object(digests) if world > 1 else digests
-                    row = {**sums, "lr": lr_used, "grad_norm": gnorm, "epoch": stream.epoch,
-                           "skipped_steps": guard.total, "skipped_share": guard.total / step,
-                           "data_digest": all_digests}
-                    log.log(step, row, samples=cfg.batch_size * cfg.grad_accum * world * cfg.log_every)
-                # No save inside a streak of skipped steps: the last good checkpoint stays the newest.
-                if (step % cfg.save_every == 0 or step == cfg.final_step) and guard.consecutive == 0:
-                    save(step)
-                    last_saved = step
-                if cfg.eval_every and step % cfg.eval_every == 0 and step != cfg.final_step:
-                    _periodic_eval(cfg, export(), step, log)
-                    acc.wait_for_everyone()
-    except NonFiniteLoss as e:
-        log.write(f"error: {e}")
-        log.close()
-        return EXIT_NONFINITE
-    except RuntimeError as e:
-        if is_oom(e):
-            print(f"futureduet train: {e}\n\n{MEMORY_SWITCHES}", file=sys.stderr)
-            log.close()
-            return EXIT_OOM
-        raise
-    except KeyboardInterrupt:  # second Ctrl-C: leave at once, the last checkpoint stays
-        log.close()
-        return EXIT_INTERRUPTED
-    if step > last_saved:
-        save(step)
-        log.write(f"interrupted at step {step}: checkpoint saved; continue with --resume")
-    if code == EXIT_OK:
-        path = export()
-        if path is not None:
-            log.write(f"exported deployed model to {path}")
-        if cfg.eval_every and main and path is not None:
-            _periodic_eval(cfg, path, step, log)
-        _write_summary(acc, run, wrapper, step, main, world, guard)
-    acc.wait_for_everyone()
-    log.close()
-    acc.end_training()
-    return code
+    def export(self) -> Path | None:
+        """RUN/deployed (the EMA weights when kept), on the main process; None where nothing is written."""
+        if not (self.main and self.cfg.export_deployed):
+            return None
+        m = self.acc.unwrap_model(self.wrapper).model
+        deployed = self.ema.copy_into(m) if self.ema is not None else m.deploy(inplace=False)
+        if self.ema is not None:
+            deployed = deployed.deploy(inplace=True)
+        return deployed.save_pretrained(self.run / "deployed")
 
 
 def _periodic_eval(cfg: TrainConfig, policy_dir: Path | None, step: int, log: RunLogger) -> None:
@@ -353,11 +458,3 @@ def _json_safe(obj):
     if isinstance(obj, float) and not math.isfinite(obj):
         return str(obj)
     return obj if isinstance(obj, (int, float, str, bool, type(None))) else None
-
-
-class _null:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *a):
-        return False
