@@ -122,3 +122,55 @@ def test_bad_episode_fails_or_is_skipped_and_listed(tmp_path):
     wd = WindowDataset(cfg, tmp_path / "ds", tmp_path / "c2", normalizer=norm)
     assert len(wd) == 14 and [b["episode"] for b in wd.skipped] == [2]
     assert "file-000.mp4" in wd.skipped[0]["file"]
+
+
+def test_stale_config_names_only_the_fields_that_changed(tiny_cache, tmp_path, capsys):
+    # Tuple fields (codec, teacher) read back from cache.json as lists once looked changed too.
+    assert cli.main(["verify", str(tiny_cache), "--config", "tiny", "--model.horizon", "8", "--no-checksum"]) == 1
+    err = capsys.readouterr().err
+    assert "fields that differ now: ['horizon']" in err, err
+
+
+def test_a_teacher_that_does_not_exist_is_missing_not_a_stale_cache(tiny_cache, tmp_path, capsys):
+    nope = tmp_path / "no-teacher"
+    assert cli.main(["verify", str(tiny_cache), "--config", "tiny", "--teacher", str(nope), "--no-checksum"]) == 2
+    err = capsys.readouterr().err
+    assert f"--teacher {nope}: no such directory" in err and "stale" not in err, err
+    # The build refuses it before any model loads (it was a transformers OSError traceback).
+    assert cli.main(["--config", "tiny", "--data", str(tmp_path), "--out", str(tmp_path / "c"), "--teacher", str(nope)]) == 2
+    assert "no such directory" in capsys.readouterr().err
+    assert cli.main(["verify", str(tiny_cache), "--teacher", str(tmp_path)]) == 2  # a model field: needs --config
+    assert "needs --config" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("name", "text", "words"),
+    [("cache.json", "{bad", "not valid JSON"), ("cache.json", "[1, 2]", "not a JSON object"),
+     ("cache.json", '{"shards": 3}', "lacks a config_fingerprint"),
+     ("cache.json", '{"config_fingerprint": "x", "shards": [{"index": "0"}]}', "valid shard plan")],
+)
+def test_a_damaged_cache_json_is_a_one_line_error(tiny_cache, tmp_path, capsys, name, text, words):
+    import shutil
+
+    c = tmp_path / "c"
+    shutil.copytree(tiny_cache, c)
+    (c / name).write_text(text)
+    assert cli.main(["verify", str(c)]) == 2
+    err = capsys.readouterr().err
+    assert words in err and str(c / name) in err and len(err.strip().splitlines()) == 1, err
+    with pytest.raises(DataError, match=words):  # training's reader says the same
+        from futureduet.targets.cache_reader import CacheReader
+
+        CacheReader(c)
+
+
+def test_damaged_text_json_and_manifest_are_problems_of_verify(tiny_cache, tmp_path):
+    import shutil
+
+    c = tmp_path / "c"
+    shutil.copytree(tiny_cache, c)
+    (c / "text.json").write_text("{bad")
+    (c / "shards" / "shard-00001.json").write_text("[]")
+    probs = verify_cache(c, checksum=False)
+    assert any(p.startswith("text.json is not valid JSON") for p in probs), probs
+    assert any("shard-00001.json" in p and "not a JSON object" in p for p in probs), probs

@@ -36,6 +36,9 @@ from futureduet.targets.shards import (
     atomic_write_json,
     check_shard,
     plan_shards,
+    read_cache_meta,
+    read_json,
+    read_manifest,
     sha256_file,
     write_shard,
 )
@@ -73,7 +76,9 @@ def target_config_fields(cfg) -> dict:
         f["teacher"] = asdict(cfg.wrist.teacher)
     if "masks" in t or "skeletons" in t:
         f.update(map_size=list(cfg.aux.map_size), mask_channels=cfg.aux.mask_channels, skeleton_channels=cfg.aux.skeleton_channels)
-    return f
+    # In the form cache.json stores them (tuples become lists), so verify compares like with like:
+    # a tuple never equals the list read back, and every field holding one looked changed.
+    return json.loads(json.dumps(f))
 
 
 def fingerprint_of(obj) -> str:
@@ -243,6 +248,14 @@ def build_text(cfg, ds: LeRobotDataset, out: Path) -> dict:
 
 
 # ----------------------------------------------------------------------------- build / verify
+def _text_fingerprint(out: Path) -> str | None:
+    """The config fingerprint text.json was built for; None when it is missing or damaged (rebuilt)."""
+    try:
+        return read_json(out / "text.json", "text.json").get("config_fingerprint")
+    except DataError:
+        return None
+
+
 def _build_shards(args) -> list[str]:
     cfg, data, out, plans, kw, skip_bad, cfp, threads = args
     if threads:
@@ -290,8 +303,7 @@ def build_cache(cfg, data, out, *, episodes_per_shard: int = 4, workers: int = 1
             "format": FORMAT, "version": VERSION, "config_name": cfg.name, "config_fingerprint": cfp,
             "config_fields": target_config_fields(cfg), "dataset": str(data.resolve()), "num_episodes": len(ds),
             "episodes_per_shard": episodes_per_shard, "shards": [{"index": p.index, "episodes": list(p.episodes)} for p in plans]})
-        text = out / "text.json"
-        if not text.is_file() or json.loads(text.read_text()).get("config_fingerprint") != cfp:
+        if _text_fingerprint(out) != cfp:
             build_text(cfg, ds, out)
     mine = plans[rank::world]
     kw = {"sam3_path": sam3_path, "vocabulary": vocabulary, "robot": robot, "batch_size": batch_size, "device": device}
@@ -306,7 +318,7 @@ def build_cache(cfg, data, out, *, episodes_per_shard: int = 4, workers: int = 1
     for p in mine:  # skipped episodes are listed, never silently dropped
         mpath = out / "shards" / f"{p.name}.json"
         if mpath.is_file():
-            skipped += json.loads(mpath.read_text()).get("skipped", [])
+            skipped += read_manifest(mpath).get("skipped", [])
     return {"rank": rank, "world": world, "shards_total": len(plans), "shards_mine": len(mine), "built": sorted(built),
                 "frames": sum(ds.episode(e).length for p in mine for e in p.episodes), "skipped": skipped}
 
@@ -317,7 +329,7 @@ def verify_cache(cache, cfg=None, data=None, checksum: bool = True) -> list[str]
     top = cache / "cache.json"
     if not top.is_file():
         return [f"{top}: missing (not a FutureDuet cache, or the build never started)"]
-    meta = json.loads(top.read_text())
+    meta = read_cache_meta(cache)  # damaged: DataError, not a list of shard problems
     cfp = meta["config_fingerprint"]
     problems = []
     if cfg is not None and config_fingerprint(cfg) != cfp:
@@ -339,10 +351,11 @@ def verify_cache(cache, cfg=None, data=None, checksum: bool = True) -> list[str]
         if r:
             problems.append(r)
     tj = cache / "text.json"
-    if not tj.is_file():
-        problems.append("text.json: missing")
+    try:
+        t = read_json(tj, "text.json")
+    except DataError as e:
+        problems.append(e.reason)  # "text.json is missing" / "... is not valid JSON (...)"
     else:
-        t = json.loads(tj.read_text())
         tp = cache / "text.safetensors"
         if not tp.is_file() or tp.stat().st_size != t.get("bytes") or (checksum and sha256_file(tp) != t.get("sha256")):
             problems.append("text.safetensors: missing, truncated or checksum mismatch")

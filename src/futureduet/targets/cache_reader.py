@@ -8,7 +8,6 @@ memory-mapped safetensors; episodes a `--skip-bad-episodes` build skipped are le
 
 from __future__ import annotations
 
-import json
 from collections import OrderedDict
 from pathlib import Path
 
@@ -17,7 +16,7 @@ import torch
 
 from futureduet.data.errors import DataError
 from futureduet.targets.build import verify_cache
-from futureduet.targets.shards import require_current
+from futureduet.targets.shards import read_cache_meta, read_json, read_manifest, require_current
 
 
 class CacheReader:
@@ -28,21 +27,21 @@ class CacheReader:
         top = self.root / "cache.json"
         if not top.is_file():
             raise DataError("not a target cache (cache.json missing); build it with `futureduet cache`", file=top)
-        self.meta = json.loads(top.read_text())
+        self.meta = read_cache_meta(self.root)
         self.where: dict[int, tuple[str, int]] = {}  # episode -> (shard file, first row)
         self.skipped: list[dict] = []
         for s in self.meta["shards"]:
             mpath = self.root / "shards" / f"shard-{int(s['index']):05d}.json"
             if not mpath.is_file():
                 raise DataError("shard manifest missing: the cache is incomplete, rerun `futureduet cache`", file=mpath)
-            m = json.loads(mpath.read_text())
+            m = read_manifest(mpath)
             bad = {int(b["episode"]) for b in m.get("skipped", [])}
             self.skipped += m.get("skipped", [])
             for e in m["episodes"]:
                 if int(e) not in bad:  # row offsets need the lengths: set by fix_offsets
                     self.where[int(e)] = (str(self.root / "shards" / m["file"]), -1)
         self._files: OrderedDict[str, object] = OrderedDict()
-        text = json.loads((self.root / "text.json").read_text())
+        text = read_json(self.root / "text.json", "text.json")
         from safetensors.torch import load_file
 
         t = load_file(str(self.root / "text.safetensors"))

@@ -19,6 +19,7 @@ import json
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Annotated
 
 import tyro
@@ -78,6 +79,7 @@ def _build(argv: list[str]) -> int:
     from futureduet.targets.build import build_cache
 
     a = parse_command(BuildArgs, argv, prog="futureduet cache", description=BuildArgs.__doc__)
+    _teacher_must_exist(a)
     cfg = a.model
     if a.threads:
         import torch
@@ -100,6 +102,16 @@ def _model_needs_config(argv: list[str], a, prog: str) -> None:
     # These commands check against (or draw with) a model only when --config names one.
     if a.config is None and any(w.startswith("--model.") for w in argv):
         raise ConfigError(f"{prog}: --model.<field> overrides need --config NAME (the model they change)")
+    if a.config is None and getattr(a, "teacher", None) is not None:
+        raise ConfigError(f"{prog}: --teacher sets a model field: it needs --config NAME (the model it changes)")
+
+
+def _teacher_must_exist(a) -> None:
+    # The path is part of the config fingerprint: a mistyped or unmounted --teacher made verify call
+    # a good cache stale, and made a build fail deep inside transformers with a traceback.
+    if a.teacher is not None and not Path(a.teacher).is_dir():
+        raise DataError(f"--teacher {a.teacher}: no such directory (the teacher checkpoint the cache is "
+                        f"built with, written by `futureduet teacher pretrain`)")
 
 
 def _verify(argv: list[str]) -> int:
@@ -107,6 +119,7 @@ def _verify(argv: list[str]) -> int:
 
     a = parse_command(VerifyArgs, argv, prog="futureduet cache verify", description=VerifyArgs.__doc__)
     _model_needs_config(argv, a, "cache verify")
+    _teacher_must_exist(a)
     problems = verify_cache(a.cache, a.model if a.config else None, a.data, checksum=a.checksum)
     if problems:
         print(f"cache {a.cache}: {len(problems)} problem(s)", file=sys.stderr)

@@ -101,13 +101,41 @@ def write_shard(cache: Path, plan: ShardPlan, tensors: dict[str, torch.Tensor], 
     return full
 
 
-def read_manifest(path: Path) -> dict:
+def read_json(path: Path, what: str) -> dict:
+    """The JSON object in `path`; `DataError` naming the file (one line, no traceback for the CLI)
+    when it is missing, unreadable, not JSON or not an object: a hand-edited or half-copied cache."""
     try:
-        m = json.loads(Path(path).read_text())
+        obj = json.loads(Path(path).read_text())
     except FileNotFoundError:
-        raise DataError("shard manifest is missing", file=path) from None
-    except json.JSONDecodeError as e:
-        raise DataError(f"shard manifest is not valid JSON ({e})", file=path) from None
+        raise DataError(f"{what} is missing", file=path) from None
+    except (OSError, ValueError) as e:  # ValueError: JSONDecodeError and UnicodeDecodeError
+        raise DataError(f"{what} is not valid JSON ({e})", file=path) from None
+    if not isinstance(obj, dict):
+        raise DataError(f"{what} is not a JSON object (got {type(obj).__name__})", file=path)
+    return obj
+
+
+def read_cache_meta(cache: Path) -> dict:
+    """CACHE/cache.json with the fields every reader relies on checked, so a damaged file is one
+    `DataError` naming it rather than a KeyError or TypeError deep inside verify or training."""
+    top = Path(cache) / "cache.json"
+    meta = read_json(top, "cache.json")
+    shards = meta.get("shards")
+    ok = isinstance(meta.get("config_fingerprint"), str) and isinstance(shards, list) and all(
+        isinstance(s, dict) and _is_int(s.get("index")) and isinstance(s.get("episodes"), list)
+        and all(_is_int(e) for e in s["episodes"]) for s in shards)
+    if not ok:
+        raise DataError("cache.json lacks a config_fingerprint or a valid shard plan (damaged or not "
+                        "written by `futureduet cache`): rebuild the cache", file=top)
+    return meta
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def read_manifest(path: Path) -> dict:
+    m = read_json(path, "shard manifest")
     if m.get("format") != FORMAT or m.get("version") != VERSION:
         raise DataError(f"not a {FORMAT} v{VERSION} manifest (format={m.get('format')}, version={m.get('version')})", file=path)
     return m

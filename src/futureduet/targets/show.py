@@ -9,7 +9,6 @@ VAE decoder), showing the context frame and the last future frame side by side.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +18,7 @@ import torch.nn.functional as F
 from futureduet.data.errors import DataError
 from futureduet.data.lerobot_dataset import LeRobotDataset
 from futureduet.targets.cache_reader import open_cache
+from futureduet.targets.shards import read_cache_meta
 
 
 def _resize(img: np.ndarray, hw) -> np.ndarray:
@@ -46,7 +46,11 @@ def show_episode(path, episode: int, out, *, cache=None, config=None, rows: int 
     path = Path(path)
     if (path / "cache.json").is_file():  # given a cache: its dataset is recorded in cache.json
         cache = path
-        path = Path(json.loads((path / "cache.json").read_text())["dataset"])
+        dataset = read_cache_meta(path).get("dataset")
+        if not isinstance(dataset, str):
+            raise DataError("cache.json does not name its dataset: give the dataset directory and --cache CACHE",
+                            file=path / "cache.json")
+        path = Path(dataset)
     ds = LeRobotDataset(path)
     ep = ds.episode(episode)
     main_key = config.main_camera_key if config is not None else (ds.video_keys + ds.image_keys)[0]
