@@ -98,7 +98,7 @@ GRAPH = package_graph()
 
 
 def test_the_graph_sees_the_packages():
-    assert {"data", "targets", "policy", "serving", "configs", "samples"} <= set(GRAPH)
+    assert {"data", "targets", "policy", "serving", "client", "configs", "samples"} <= set(GRAPH)
     assert "data" in GRAPH["targets"]  # targets/build.py reads datasets
 
 
@@ -106,10 +106,14 @@ def test_no_cycle_between_data_and_targets():
     assert_no_cycle(GRAPH, "data", "targets")
 
 
-@pytest.mark.xfail(strict=True, reason="policy/ imports serving/ (validation, codec) and serving/ imports policy/: "
-                                       "issue 13 item 6 untangles them; drop this mark then")
 def test_no_cycle_between_policy_and_serving():
     assert_no_cycle(GRAPH, "policy", "serving")
+
+
+def test_the_client_package_imports_no_other_futureduet_package():
+    # futureduet.client is what torch-free venvs install; policy/ and serving/ may use it, not the reverse.
+    assert GRAPH["client"] <= {"futureduet"}, GRAPH["client"]
+    assert "client" in GRAPH["serving"] and "policy" in GRAPH["serving"]
 
 
 def test_a_lazy_import_counts_and_a_cycle_is_caught(tmp_path):

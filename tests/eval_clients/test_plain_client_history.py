@@ -60,8 +60,8 @@ def test_plain_openpi_client_gets_the_exact_history(mw_policy, monkeypatch):
     from openpi_client.action_chunk_broker import ActionChunkBroker as OpenpiBroker
     from openpi_client.websocket_client_policy import WebsocketClientPolicy
 
-    from futureduet.policy import ActionChunkBroker
-    from futureduet.policy.remote import RemotePolicy
+    from futureduet.client import ActionChunkBroker
+    from futureduet.client.remote import RemotePolicy
     from futureduet.serving.server import PolicyServer, ServerConfig, ServerThread
 
     calls: list[dict] = []

@@ -112,7 +112,7 @@ def test_query_only_session_restarts_at_the_start_pose(tiny_policy):
 
 
 def test_broker_without_observes_declares_its_queries_replan_steps_apart(tiny_policy):
-    from futureduet.policy import ActionChunkBroker
+    from futureduet.client import ActionChunkBroker
 
     cfg = tiny_policy.config
     session = tiny_policy.new_session()

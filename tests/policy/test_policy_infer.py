@@ -8,7 +8,7 @@ from futureduet.data.normalization import Normalizer
 from futureduet.policy import Policy
 from futureduet.policy.preprocessing import preprocess_images
 from futureduet.policy.spec import MAX_PROMPT_CHARS, fake_policy_observation
-from futureduet.serving.validation import NonFiniteActionsError, ObservationError
+from futureduet.policy.validation import NonFiniteActionsError, ObservationError
 
 
 def test_metadata_describes_inputs_and_actions(tiny_policy):

@@ -5,8 +5,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from futureduet.client.broker import ActionChunkBroker
 from futureduet.configs import get_config
-from futureduet.policy.broker import ActionChunkBroker
 from futureduet.policy.preprocessing import preprocess_images, to_uint8
 from futureduet.policy.spec import build_input_spec, camera_key_map
 

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from futureduet.policy.remote import RemotePolicy, healthz
+from futureduet.client.remote import RemotePolicy, healthz
 from futureduet.policy.spec import fake_policy_observation
 from futureduet.serving.cli import main
 

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from openpi_client import msgpack_numpy as openpi_codec
 
-from futureduet.serving.codec import (
+from futureduet.client.codec import (
     OBSERVATION_LIMITS,
     DecodeError,
     DecodeLimits,

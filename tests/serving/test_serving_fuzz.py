@@ -17,10 +17,10 @@ from hypothesis import strategies as st
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
+from futureduet.client.codec import packb, unpackb
+from futureduet.client.remote import healthz
 from futureduet.configs import get_config
-from futureduet.policy.remote import healthz
 from futureduet.policy.spec import fake_policy_observation
-from futureduet.serving.codec import packb, unpackb
 from futureduet.serving.server import PolicyServer, ServerConfig, ServerThread
 
 MAX_BYTES = 2**20

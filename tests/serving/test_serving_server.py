@@ -9,9 +9,9 @@ from openpi_client import websocket_client_policy
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
-from futureduet.policy.remote import RemotePolicy, RemotePolicyError, healthz
+from futureduet.client.codec import packb, unpackb
+from futureduet.client.remote import RemotePolicy, RemotePolicyError, healthz
 from futureduet.policy.spec import fake_policy_observation
-from futureduet.serving.codec import packb, unpackb
 from futureduet.serving.server import PolicyServer, ServerConfig, ServerThread, error_delay
 
 

@@ -49,7 +49,7 @@ def _stats(values: list[float]) -> dict:
 def _client_loop(
     url: str, api_key: str | None, obs: dict, n: int, barrier: threading.Barrier, out: list, errors: list
 ):
-    from futureduet.policy.remote import RemotePolicy
+    from futureduet.client.remote import RemotePolicy
 
     try:
         with RemotePolicy(url, api_key=api_key) as client:
@@ -102,7 +102,7 @@ def run_level(url: str, api_key: str | None, obs: dict, clients: int, requests: 
 
 # ----------------------------------------------------------------------------- abuse row
 def _garbage_frames(obs: dict) -> list:
-    from futureduet.serving.codec import packb
+    from futureduet.client.codec import packb
 
     rng = np.random.default_rng(0)
     n = 256 * 1024

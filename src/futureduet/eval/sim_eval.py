@@ -31,6 +31,7 @@ from urllib.parse import urlparse
 
 import numpy as np
 
+from futureduet.client import ActionChunkBroker, replan_steps_from
 from futureduet.eval.stats import rate_summary
 from futureduet.sim.suites import EVAL_SEED_BASE, SuiteSpec, get_suite, resolve_run
 
@@ -88,14 +89,14 @@ def _connect(address: str, client: str = "exact"):
         return _PlainClient(WebsocketClientPolicy(host=address))
     # RemotePolicy speaks openpi's protocol plus FutureDuet's reset/observe control keys, so the
     # server-side episode history gets every executed frame and restarts with each episode.
-    from futureduet.policy.remote import RemotePolicy
+    from futureduet.client import RemotePolicy
 
     return RemotePolicy(address, connect_timeout=10)
 
 
 class _PlainClient:
     """openpi-client's WebsocketClientPolicy with `metadata` spelled as RemotePolicy spells it.
-    No `observe`: run_episode then sends only the re-planning frames, as openpi's broker does."""
+    No `observe`: the broker then sends only the re-planning frames, as openpi's broker does."""
 
     def __init__(self, client):
         self._client = client
@@ -106,6 +107,21 @@ class _PlainClient:
 
     def infer(self, obs: dict) -> dict:
         return self._client.infer(obs)
+
+
+class BrokeredPolicy:
+    """A chunk policy behind the one chunk executor (`futureduet.client.ActionChunkBroker`, which
+    the LIBERO and RoboTwin clients use too): `run_episode` gets one action per step from it, so
+    re-planning, observing the frames in between and episode resets follow the broker's rules."""
+
+    def __init__(self, policy, replan_steps: int):
+        self.broker = ActionChunkBroker(policy, replan_steps)
+
+    def reset(self) -> None:
+        self.broker.reset()
+
+    def infer(self, obs: dict) -> dict:
+        return {"actions": self.broker.step(obs)[None]}
 
 
 def load_policy(policy: str, env=None, client: str = "exact"):
@@ -191,8 +207,8 @@ def eval_job(cfg_dict: dict, task: str, seed: int, video: bool) -> dict:
             policy, meta = load_policy("expert", env)
         else:
             policy, meta = worker_policy(cfg.policy, cfg.client)
-        replan = cfg.replan_steps or int(meta.get("replan_steps", 1) or 1)
-        res = run_episode(env, policy, seed, replan_steps=replan, video=video)
+        replan = replan_steps_from(meta, cfg.replan_steps)  # default: the checkpoint's metadata
+        res = run_episode(env, BrokeredPolicy(policy, replan), seed, replan_steps=1, video=video)
     except Exception as e:  # noqa: BLE001 - one broken episode must not stop the run
         return {"task": task, "seed": seed, "success": False, "length": 0, "seconds": 0.0,
                 "error": f"{type(e).__name__}: {e}"}

@@ -1,13 +1,14 @@
 """Deployment-side policy: `Policy` (checkpoint -> actions, episode history, normalisation), the
-action-chunk broker, and `RemotePolicy` (the same interface over the websocket protocol).
+input spec a checkpoint publishes (`spec`) and the observation validation against it
+(`validation`). The torch-free client side (codec, `RemotePolicy`, `ActionChunkBroker`, image
+fitting) is `futureduet.client`.
 
-Imports are lazy so torch-free clients (the LIBERO venv) can use `futureduet.policy.broker` and
-`futureduet.policy.remote` without pulling torch.
+`Policy` is imported lazily: `futureduet.policy.spec` and `futureduet.policy.validation` need no torch.
 """
 
 from __future__ import annotations
 
-__all__ = ["ActionChunkBroker", "Policy", "RemotePolicy"]
+__all__ = ["Policy"]
 
 
 def __getattr__(name):
@@ -15,12 +16,4 @@ def __getattr__(name):
         from futureduet.policy.policy import Policy
 
         return Policy
-    if name == "ActionChunkBroker":
-        from futureduet.policy.broker import ActionChunkBroker
-
-        return ActionChunkBroker
-    if name == "RemotePolicy":
-        from futureduet.policy.remote import RemotePolicy
-
-        return RemotePolicy
     raise AttributeError(f"module 'futureduet.policy' has no attribute {name!r}")

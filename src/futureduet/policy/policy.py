@@ -52,7 +52,7 @@ from futureduet.policy.spec import (
     wrist_policy_keys,
 )
 from futureduet.policy.text import PromptCache, default_encoder_factory
-from futureduet.serving.validation import NonFiniteActionsError, ObservationError, validate_observation
+from futureduet.policy.validation import NonFiniteActionsError, ObservationError, validate_observation
 
 log = logging.getLogger("futureduet.policy")
 

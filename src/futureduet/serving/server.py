@@ -61,8 +61,8 @@ from websockets.asyncio.server import ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
 
-from futureduet.serving.codec import OBSERVATION_LIMITS, DecodeError, DecodeLimits, packb, unpackb
-from futureduet.serving.validation import NonFiniteActionsError, ObservationError, validate_observation
+from futureduet.client.codec import OBSERVATION_LIMITS, DecodeError, DecodeLimits, packb, unpackb
+from futureduet.policy.validation import NonFiniteActionsError, ObservationError, validate_observation
 
 log = logging.getLogger("futureduet.serving")
 

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from futureduet.client import ActionChunkBroker, fit_observation
 from futureduet.eval.libero.protocol import (
     MAX_STEPS,
     NOOP_ACTION,
@@ -35,8 +36,6 @@ from futureduet.eval.libero.protocol import (
     to_env_action,
     to_policy_observation,
 )
-from futureduet.policy.broker import ActionChunkBroker
-from futureduet.policy.image_fit import fit_observation
 
 log = logging.getLogger("futureduet.libero")
 
@@ -107,8 +106,8 @@ def evaluate(policy, protocol: LiberoProtocol, out_dir: Path | None = None) -> d
     metadata = dict(getattr(policy, "metadata", {}) or {})
     check_metadata(metadata)
     spec = metadata["input_spec"]
-    replan = int(protocol.replan_steps or metadata.get("replan_steps") or 10)
-    broker = ActionChunkBroker(policy, replan_steps=replan)
+    broker = ActionChunkBroker.for_policy(policy, protocol.replan_steps)  # default: the checkpoint's metadata
+    replan = broker.replan_steps
     np.random.seed(protocol.seed)
     started = time.time()
     rows: dict[str, list[dict]] = {s: [] for s in protocol.suites}
@@ -274,7 +273,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"futureduet-libero-eval: no step budget for {unknown}; pass --max-steps", file=sys.stderr)
         return 2
     try:
-        from futureduet.policy.remote import RemotePolicy
+        from futureduet.client import RemotePolicy
 
         policy = RemotePolicy(args.server, api_key=args.api_key, connect_timeout=120)
     except Exception as e:  # noqa: BLE001 - refused, 401, bad URL: one clear line instead

@@ -18,7 +18,8 @@ Observation mapping (docs/interfaces.md):
     TASK_ENV.get_instruction()                         -> prompt
 Each `eval` call plans one chunk and executes its first `replan_steps` actions (24 of 32 in the
 paper's protocol) with `TASK_ENV.take_action(a, action_type="qpos")`, feeding every intermediate
-frame to the policy's history (`observe`), and stops early on success or the step limit.
+frame to the policy's history (`observe`), and stops early on success or the step limit. The
+chunk is executed by `futureduet.client.ActionChunkBroker`, the executor every client shares.
 
 usr_args (deploy_policy.yml + eval.sh overrides):
     server: ws://HOST:PORT   # use a running `futureduet serve` (recommended: RoboTwin's env keeps
@@ -26,7 +27,7 @@ usr_args (deploy_policy.yml + eval.sh overrides):
     api_key: KEY             # optional
     checkpoint: DIR          # or load the checkpoint in-process (needs futureduet + torch here)
     device: cuda             # in-process only
-    replan_steps: 24         # default: the checkpoint's metadata
+    replan_steps: 24         # default: the checkpoint's metadata['replan_steps'] (as every client)
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from futureduet.policy.image_fit import fit_observation
+from futureduet.client import ActionChunkBroker, fit_observation, replan_steps_from
 
 log = logging.getLogger("futureduet.robotwin")
 
@@ -50,12 +51,16 @@ CAMERA_TO_POLICY_KEY = {
 
 @dataclass
 class FutureDuetRoboTwin:
-    """What `get_model` returns: the policy (local or remote) and the chunking settings."""
+    """What `get_model` returns: the policy (local or remote) and the chunk executor over it."""
 
     policy: Any
     replan_steps: int
     input_spec: dict
     stats: dict = field(default_factory=lambda: {"plans": 0, "actions": 0, "observes": 0})
+    broker: ActionChunkBroker = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.broker = ActionChunkBroker(self.policy, self.replan_steps)
 
     def encode(self, observation: dict, prompt: str | None) -> dict:
         return encode_obs(observation, prompt, self.input_spec)
@@ -92,7 +97,7 @@ def get_model(usr_args: dict) -> FutureDuetRoboTwin:
             "deploy_policy.yml must set exactly one of 'server' (ws://...) or 'checkpoint' (a directory)"
         )
     if server:
-        from futureduet.policy.remote import RemotePolicy
+        from futureduet.client import RemotePolicy
 
         policy = RemotePolicy(str(server), api_key=usr_args.get("api_key"), connect_timeout=120)
     else:
@@ -107,7 +112,8 @@ def get_model(usr_args: dict) -> FutureDuetRoboTwin:
         raise ValueError(
             f"the checkpoint does not take {missing}: RoboTwin needs a bimanual (two-wrist) model"
         )
-    replan = int(usr_args.get("replan_steps") or md.get("replan_steps") or 24)
+    override = usr_args.get("replan_steps")  # YAML null / an eval.sh override string
+    replan = replan_steps_from(md, int(override) if override not in (None, "", "null", "None") else None)
     log.info(
         "FutureDuet for RoboTwin: %s, replan every %d of %s actions",
         md.get("config_name"),
@@ -125,19 +131,19 @@ def _done(TASK_ENV) -> bool:
 
 
 def eval(TASK_ENV, model: FutureDuetRoboTwin, observation: dict) -> None:
-    prompt = TASK_ENV.get_instruction()
-    reply = model.policy.infer(model.encode(observation, prompt))
-    actions = np.asarray(reply["actions"], dtype=np.float32)[: model.replan_steps]
+    """One chunk: plan on `observation`, then execute up to `replan_steps` actions, each later
+    frame observed, until the broker wants a new plan (the next `eval` call) or the episode ends."""
+    broker = model.broker
+    action = broker.step(model.encode(observation, TASK_ENV.get_instruction()))  # plans: a chunk is due
     model.stats["plans"] += 1
-    for i, action in enumerate(actions):
+    while True:
         TASK_ENV.take_action(action, action_type="qpos")
         model.stats["actions"] += 1
-        if _done(TASK_ENV):
+        if _done(TASK_ENV) or broker.needs_plan:  # the next chunk's observation comes from RoboTwin's loop
             return
-        if i < len(actions) - 1:  # the next chunk's observation comes from RoboTwin's loop
-            model.policy.observe(model.encode(TASK_ENV.get_obs(), None))
-            model.stats["observes"] += 1
+        action = broker.step(model.encode(TASK_ENV.get_obs(), None))  # observes the frame
+        model.stats["observes"] += 1
 
 
 def reset_model(model: FutureDuetRoboTwin) -> None:
-    model.policy.reset()
+    model.broker.reset()

@@ -28,7 +28,7 @@ server: {server}
 checkpoint: {checkpoint}
 api_key: null
 device: null
-replan_steps: 24   # 24 of 32 actions per chunk (the paper's RoboTwin protocol)
+replan_steps: null   # null: the checkpoint's metadata (the RoboTwin presets publish 24 of 32, the paper's protocol)
 task_name: null
 task_config: null
 ckpt_setting: null

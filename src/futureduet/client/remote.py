@@ -13,7 +13,7 @@ import time
 
 from websockets.sync.client import ClientConnection, connect
 
-from futureduet.serving.codec import packb, unpackb
+from futureduet.client.codec import packb, unpackb
 
 
 class RemotePolicyError(RuntimeError):

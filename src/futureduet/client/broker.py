@@ -1,11 +1,12 @@
-"""Action-chunk broker: hand out one action per control step, re-planning every `replan_steps`.
+"""The one chunk executor: hand out one action per control step, re-planning every `replan_steps`.
 
 A FutureDuet chunk holds `horizon` actions; the standard protocols execute only the first
 `replan_steps` of them (RoboTwin 24 of 32, LIBERO 10 here / 5 in openpi) before asking for a new
 chunk. The broker owns that bookkeeping so every client (LIBERO, RoboTwin, `eval sim`, a real
-robot loop) does it the same way:
+robot loop) does it the same way, with the same default: the `replan_steps` the checkpoint
+publishes in its metadata (`replan_steps_from`; a client's own setting overrides it):
 
-    broker = ActionChunkBroker(policy, replan_steps=8)
+    broker = ActionChunkBroker.for_policy(policy)      # or ActionChunkBroker(policy, replan_steps=8)
     broker.reset()
     for t in range(T):
         action = broker.step(obs)          # (action_dim,) float32
@@ -21,7 +22,7 @@ the broker's interval is the published `replan_steps` and `wrist.history_stride`
 server session exact, so over a websocket keep `observe_between=True`.
 
 Works with an in-process `Policy` and with anything that has `infer(obs) -> {"actions": (H, A)}`,
-e.g. openpi-client's `WebsocketClientPolicy` wrapped in `futureduet.policy.remote.RemotePolicy`.
+e.g. openpi-client's `WebsocketClientPolicy` wrapped in `futureduet.client.RemotePolicy`.
 """
 
 from __future__ import annotations
@@ -37,7 +38,26 @@ class ChunkPolicy(Protocol):
     def reset(self) -> None: ...
 
 
+def replan_steps_from(metadata: dict | None, override: int | None = None) -> int:
+    """Actions executed per query: `override` when given, else the checkpoint's published
+    `metadata["replan_steps"]` (every client reads the same default); a ValueError if neither."""
+    if override is not None:
+        value, source = override, "the replan_steps setting"
+    else:
+        value, source = (metadata or {}).get("replan_steps"), "the policy's metadata['replan_steps']"
+        if value is None:
+            raise ValueError("the policy's metadata has no replan_steps: set replan_steps explicitly")
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < 1:
+        raise ValueError(f"{source} must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
 class ActionChunkBroker:
+    @classmethod
+    def for_policy(cls, policy: ChunkPolicy, replan_steps: int | None = None, **kwargs) -> ActionChunkBroker:
+        """A broker re-planning every `replan_steps` (default: the policy's metadata)."""
+        return cls(policy, replan_steps_from(getattr(policy, "metadata", None), replan_steps), **kwargs)
+
     def __init__(self, policy: ChunkPolicy, replan_steps: int, *, observe_between: bool = True):
         if replan_steps < 1:
             raise ValueError(f"replan_steps must be >= 1, got {replan_steps}")
