@@ -32,7 +32,7 @@ def build_optimizer(model, cfg) -> torch.optim.Optimizer:
             raise ValueError("--optimizer adamw8bit needs bitsandbytes (`pip install bitsandbytes`, CUDA only)") from None
         return bnb.optim.AdamW8bit(params, **kw)
     # Without CUDA, the fused CPU kernel: on tiny it takes the step from 32 to 7 ms (one kernel per
-    # parameter instead of a dozen; docs/performance.md). The CUDA path keeps torch's default.
+    # parameter instead of a dozen; measured 2026-12-16, f900798). The CUDA path keeps torch's default.
     if not torch.cuda.is_available() and all(p.device.type == "cpu" for p in params):
         kw["fused"] = True
     return torch.optim.AdamW(params, **kw)

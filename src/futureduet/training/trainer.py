@@ -73,7 +73,7 @@ def freeze_frozen_parts(model) -> list[str]:
 
 # Below this VideoDiT width bf16 autocast does not pay on a CPU even with AMX: the matmuls are a
 # small share of a tiny step, and the casts around them plus bf16 attention backward cost more
-# than they save (tiny: 2.8x SLOWER in bf16; docs/performance.md has the measurement).
+# than they save (tiny: 2.8x SLOWER in bf16; measured 2026-12-16, f900798, `futureduet bench train`).
 CPU_BF16_MIN_WIDTH = 1024
 
 
