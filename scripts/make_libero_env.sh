@@ -13,7 +13,7 @@
 #   - openpi-client 0.1.2 with --no-deps (it declares numpy<2 but only needs these):
 #     dm-tree, websockets, msgpack, typing_extensions;
 #   - this repository with --no-deps, for the `futureduet-libero-eval` script and the torch-free
-#     `futureduet.eval.libero` client module;
+#     `futureduet.eval.libero` client module on `futureduet.client` (codec, RemotePolicy, broker);
 #   - pytest. The LIBERO test is tests/eval_clients/test_eval_libero.py (marker `libero`): run from
 #     the main venv, it drives this venv's `futureduet-libero-eval` against a served checkpoint and
 #     is skipped until this venv exists.
@@ -40,6 +40,9 @@ echo "[libero-env] installing the websocket client side"
 "$PY" -m pip install "dm-tree>=0.1.8" "websockets>=14" "msgpack>=1.0" "typing_extensions>=4" "pytest>=8"
 "$PY" -m pip install --no-deps "openpi-client==0.1.2"
 "$PY" -m pip install --no-deps -e .
+
+echo "[libero-env] checking that the client side imports no torch"
+"$PY" -c 'import sys, futureduet.client, futureduet.eval.libero.client; assert "torch" not in sys.modules, "the LIBERO client pulled torch"'
 
 echo "[libero-env] checking imports"
 MUJOCO_GL="${MUJOCO_GL:-egl}" "$PY" - <<'EOF'
