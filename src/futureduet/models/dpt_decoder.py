@@ -48,9 +48,7 @@ class FusionBlock(nn.Module):
             if self.skip_unit is None:
                 raise ValueError("this fusion block has no skip input")
             x = x + self.skip_unit(skip)
-        x = self.unit(x)
-        x = F.interpolate(x, size=size, mode="bilinear", align_corners=False)
-        return self.out(x)
+        return self.out(_resize(self.unit(x), size))
 
 
 class Reassemble(nn.Module):
@@ -113,9 +111,17 @@ class DPTDecoder(nn.Module):
         out = {}
         for name, head in (("mask", self.mask_head), ("skeleton", self.skeleton_head)):
             if head is not None:
-                y = F.interpolate(head(x), size=self.map_size, mode="bilinear", align_corners=False)
+                y = _resize(head(x), self.map_size)
                 out[name] = rearrange(y, "(b k) c h w -> b k c h w", k=frames)
         return out
+
+
+def _resize(x: torch.Tensor, size) -> torch.Tensor:
+    """Bilinear resize; at the size x already has it is the identity (weights 1 and 0 exactly), so
+    the call (and its backward) is skipped: the finest fusion and the heads run at the map size."""
+    if tuple(x.shape[-2:]) == tuple(size):
+        return x
+    return F.interpolate(x, size=size, mode="bilinear", align_corners=False)
 
 
 def _head(f: int, out: int) -> nn.Sequential:

@@ -222,10 +222,9 @@ class FutureDuet(CheckpointMixin, nn.Module):
         _, ph, pw = c.video.patch_size
         f = c.codec.spatial_factor
         grid = (c.main_image_size[0] // (f * ph), c.main_image_size[1] // (f * pw))
-        keep = self.main_view_token_mask()
-        if bool(keep.all()):
+        if c.wrist.pathway != "unified":  # every token shows the main view (main_view_token_mask)
             return feats, grid
-        keep = keep.to(feats[0].device)
+        keep = self.main_view_token_mask().to(feats[0].device)
         # (B, K*L, D) -> (B, K, L, D) -> main tokens (B, K*h'*w', D), row-major like patchify.
         return [x.unflatten(1, (frames, -1))[:, :, keep].flatten(1, 2) for x in feats], grid
 

@@ -13,19 +13,21 @@ Masks (True = may attend), token groups: C context video frame(s), F future vide
 
 from __future__ import annotations
 
+import functools
+
 import torch
 import torch.nn.functional as F
 
 
 def apply_rotary(x: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.Tensor:
-    """Wan's interleaved rotary embedding; x (B, L, Hh, Dh), cos/sin (1, L, 1, Dh)."""
+    """Wan's interleaved rotary embedding; x (B, L, Hh, Dh), cos/sin (1, L, 1, Dh).
+
+    The even and odd outputs are stacked into place (one op) instead of written through two strided
+    copies into an empty tensor: the same products and sums, so the same bits (tests/models)."""
     x1, x2 = x.unflatten(-1, (-1, 2)).unbind(-1)
     c = cos[..., 0::2]
     s = sin[..., 1::2]
-    out = torch.empty_like(x)
-    out[..., 0::2] = x1 * c - x2 * s
-    out[..., 1::2] = x1 * s + x2 * c
-    return out.type_as(x)
+    return torch.stack((x1 * c - x2 * s, x1 * s + x2 * c), dim=-1).flatten(-2).type_as(x)
 
 
 def modulation(block, timestep_proj: torch.Tensor) -> tuple[torch.Tensor, ...]:
@@ -96,7 +98,15 @@ def joint_attention(
 
 def joint_mask(n_ctx: int, n_fut: int, n_act: int, device=None) -> torch.Tensor:
     """Mask for queries [F; A] over keys [C; F; A] (the context tokens were run first: they attend
-    only to themselves, so their K/V do not depend on F or A; see FutureDuet._prefill)."""
+    only to themselves, so their K/V do not depend on F or A; see FutureDuet._prefill).
+
+    Built once per (sizes, device) and shared (every joint block of every step asks for the same
+    one): callers must not write into it."""
+    return _joint_mask(int(n_ctx), int(n_fut), int(n_act), torch.device(device) if device is not None else None)
+
+
+@functools.lru_cache(maxsize=64)
+def _joint_mask(n_ctx: int, n_fut: int, n_act: int, device) -> torch.Tensor:
     lq, lk = n_fut + n_act, n_ctx + n_fut + n_act
     m = torch.zeros(lq, lk, dtype=torch.bool, device=device)
     m[:n_fut, : n_ctx + n_fut] = True  # future video: context + future video

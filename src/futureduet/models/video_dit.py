@@ -29,6 +29,7 @@ class VideoDiT(nn.Module):
         else:
             self.wan = WanTransformer3DModel(**cfg.wan_kwargs())
             self.loading_info = None
+        self._rope_cache: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
 
     # ------------------------------------------------------------------ pieces used by FutureDuet
     @property
@@ -46,9 +47,22 @@ class VideoDiT(nn.Module):
 
     def rope(self, latent_shape: tuple[int, ...], device) -> tuple[torch.Tensor, torch.Tensor]:
         """RoPE (cos, sin), each (1, L, 1, Dh), for a latent video of shape (B, C, F, h, w)."""
-        # Wan's RoPE reads only the shape of its input: a meta tensor allocates nothing.
-        cos, sin = self.wan.rope(torch.empty(latent_shape, device="meta"))
-        return cos.to(device), sin.to(device)
+        # Wan's RoPE reads only the shape of its input (a meta tensor allocates nothing) and its
+        # fixed frequency buffers: the tables are built once per (frames, h, w, device, buffers) and
+        # reused by every later call (a training step asked for them twice, a sampling call once).
+        r = self.wan.rope
+        if torch.compiler.is_compiling():  # traced once into the graph: nothing to cache
+            cos, sin = r(torch.empty(latent_shape, device="meta"))
+            return cos.to(device), sin.to(device)
+        key = (tuple(latent_shape[2:]), str(device), r.freqs_cos.dtype, r.freqs_cos.device, r.freqs_cos.data_ptr())
+        hit = self._rope_cache.get(key)
+        if hit is None:
+            cos, sin = r(torch.empty(latent_shape, device="meta"))
+            hit = (cos.to(device), sin.to(device))
+            if len(self._rope_cache) >= 16:
+                self._rope_cache.clear()
+            self._rope_cache[key] = hit
+        return hit
 
     def time(self, timesteps: torch.Tensor, dtype: torch.dtype):
         """Per-token timesteps (B, L) (L may be 1 to broadcast over tokens) ->
