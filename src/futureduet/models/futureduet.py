@@ -164,7 +164,9 @@ class FutureDuet(CheckpointMixin, nn.Module):
         n_act = act[0].shape[1]
         mask = joint_mask(n_ctx, n_fut, n_act, qs[0].device) if n_fut else None  # no future: all allowed
         rows = slice(n_fut, n_fut + n_act) if self._probe is not None and self._probe.wants(i) else None
-        out, probs = joint_attention(torch.cat(qs, 2), torch.cat(ks, 2), torch.cat(vs, 2), mask, rows)
+        # One expert's queries alone (sampling: actions only) are passed as they are, not copied by cat.
+        q = qs[0] if len(qs) == 1 else torch.cat(qs, 2)
+        out, probs = joint_attention(q, torch.cat(ks, 2), torch.cat(vs, 2), mask, rows)
         new_fut = None
         if fut is not None:
             new_fut = expert_finish(vb, fut[0], out[:, :, :n_fut], mods[0], text_kv_i)
