@@ -9,8 +9,9 @@ validity mask (see data/windows.py for which frames and how padding is masked).
 Samples are numbered by `windows.sample_index` over the episodes the cache holds (episodes a
 `--skip-bad-episodes` build skipped are left out and listed in `skipped`). Cached tensors are read
 row by row from memory-mapped safetensors (targets/cache_reader.py); decoded wrist videos are kept
-per worker in a small LRU cache of whole episodes. `build_dataloader` wraps it in a DataLoader
-whose order is a function of (seed, epoch) (data/loader.py).
+per worker in an LRU cache of whole episodes (all of them when they fit `FRAME_CACHE_BYTES`, else
+16). `build_dataloader` wraps it in a DataLoader whose order is a function of (seed, epoch)
+(data/loader.py).
 """
 
 from __future__ import annotations
@@ -33,11 +34,13 @@ from futureduet.targets.cache_reader import open_cache
 
 class WindowDataset(torch.utils.data.Dataset):
     def __init__(self, cfg, data_dir, cache_dir, *, normalizer: Normalizer | str | Path | None = None,
-                 augment: bool = False, seed: int = 0, check_cache: bool = True, frame_cache: int = 16):
+                 augment: bool = False, seed: int = 0, check_cache: bool = True, frame_cache: int | None = None):
         self.cfg = cfg.validate()
-        self.ds = LeRobotDataset(data_dir, frame_cache=frame_cache)
+        self.ds = LeRobotDataset(data_dir, frame_cache=16 if frame_cache is None else frame_cache)
         self.ds.require([cfg.state_key, cfg.action_key, cfg.main_camera_key] + self._wrist_keys())
         lengths = {e.index: e.length for e in self.ds.episodes}
+        if frame_cache is None:
+            self.ds._frames.capacity = _frame_cache_size(self.ds, self._wrist_keys(), lengths)
         self.cache = open_cache(cache_dir, cfg, data_dir, lengths=lengths, check=check_cache)
         self.samples = sample_index({e: n for e, n in lengths.items() if e in self.cache.where})
         self.skipped = self.cache.skipped
@@ -133,6 +136,25 @@ class WindowDataset(torch.utils.data.Dataset):
                 out["aux_skeletons"] = self.cache.rows("skeletons", ep, fi).float() / 255.0
                 out["aux_skeleton_valid"] = self.cache.rows("skeleton_valid", ep, fi) & fv
         return out
+
+
+# Decoded wrist videos a worker may keep (uint8). The mw-quick demo's 40 episodes at 64x64 are 31 MB:
+# kept whole, each episode is decoded once per worker instead of on most samples (a shuffled epoch
+# over 40 episodes missed a 16-episode cache on ~55% of samples, and decoding was 80% of a sample).
+FRAME_CACHE_BYTES = 512 * 2**20
+
+
+def _frame_cache_size(ds: LeRobotDataset, keys: list[str], lengths: dict[int, int]) -> int:
+    """Episodes x cameras to cache: all of them when their decoded frames fit FRAME_CACHE_BYTES,
+    else 16 (the earlier fixed size)."""
+    if not keys:
+        return 16
+    try:
+        per_frame = sum(int(np.prod(ds.info["features"][k]["shape"])) for k in keys)
+    except (KeyError, TypeError, ValueError):
+        return 16
+    total = per_frame * sum(lengths.values())
+    return len(lengths) * len(keys) if total <= FRAME_CACHE_BYTES else 16
 
 
 def build_dataloader(

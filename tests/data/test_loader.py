@@ -83,3 +83,20 @@ def test_other_pathways_match_fake_batch(make, tiny_dataset, tmp_path):
     batch = next(iter(build_dataloader(cfg, tiny_dataset, tmp_path / "c", batch_size=3, num_workers=0)))
     fake = cfg.fake_batch(3)
     assert {k: (v.shape, v.dtype) for k, v in batch.items()} == {k: (v.shape, v.dtype) for k, v in fake.items()}
+
+
+def test_wrist_frame_cache_holds_every_episode_that_fits(tiny_dataset, tiny_cache, monkeypatch):
+    """Decoded wrist videos are kept for all episodes when they fit FRAME_CACHE_BYTES (each is then
+    decoded once per worker), else 16; the samples are the same either way."""
+    from futureduet import samples
+
+    cfg = futureduet.get_config("tiny")
+    auto = WindowDataset(cfg, tiny_dataset, tiny_cache)
+    n_eps = len({int(e) for e, _ in auto.samples})
+    assert auto.ds._frames.capacity == n_eps * len(cfg.wrist_camera_keys[: cfg.wrist.num_views])
+    small = WindowDataset(cfg, tiny_dataset, tiny_cache, frame_cache=1)
+    for i in (0, len(auto) - 1, 3):
+        a, b = auto[i], small[i]
+        assert all(torch.equal(a[k], b[k]) for k in a)
+    monkeypatch.setattr(samples, "FRAME_CACHE_BYTES", 1)
+    assert WindowDataset(cfg, tiny_dataset, tiny_cache).ds._frames.capacity == 16
