@@ -1,4 +1,5 @@
-"""`futureduet eval sim ...`: evaluate a policy on the embedded benchmark (eval/sim_eval.py)."""
+"""`futureduet eval sim ...`: evaluate a policy on the embedded benchmark (eval/sim_eval.py);
+`futureduet eval compare ...`: models side by side from their results (eval/compare.py)."""
 
 from __future__ import annotations
 
@@ -31,12 +32,19 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--videos", type=int, default=3, help="rollout videos (first episode of N tasks)")
     s.add_argument("--allow-demo-seeds", action="store_true")
     s.add_argument("--no-progress", action="store_true")
+    from futureduet.eval.compare import add_parser
+
+    add_parser(sub)
     return p
 
 
 def main(argv: list[str]) -> int:
     p = _parser()
     args = p.parse_args(argv)
+    if args.command == "compare":
+        from futureduet.eval.compare import run
+
+        return run(args)
     if args.command != "sim":
         p.print_help(sys.stderr)
         return 2

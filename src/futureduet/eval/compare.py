@@ -1,0 +1,191 @@
+"""`futureduet eval compare`: models side by side from their `eval sim` results, with intervals.
+
+    futureduet eval compare --model futureduet=runs/fd_s*/eval --model fastwam=runs/fw_s*/eval --out CMP
+
+Each `--model NAME=GLOB` names one model and the `eval sim` output directories (one per training
+seed) that evaluated it. Every evaluation of every model must cover the same suite, setting, tasks
+and per-task seeds (`eval sim --seeds-from` makes them so): a comparison on different episodes is
+refused, not reported. Per task and model the table gives:
+
+* the pooled rate over all seeds' episodes with its 95% Wilson interval (`eval/stats.py`);
+* mean ± sd over training seeds (seed-to-seed spread, the part Wilson does not see).
+
+Per pair of models (each against the first) it gives the difference of mean success over tasks
+with a 95% interval: Newcombe's hybrid score interval (method 10) for each task's difference of
+two independent proportions, combined as the mean of the task differences with the half-widths
+added in quadrature (tasks are independent episodes). An ordering is called "separated" only
+when that interval excludes 0.
+
+Writes CMP/compare.json, CMP/compare.md and CMP/compare.png (per-task bars with Wilson whiskers).
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import math
+import statistics
+import sys
+from pathlib import Path
+
+from futureduet.eval.stats import wilson_interval
+
+
+class CompareError(ValueError):
+    """The evaluations cannot be compared (missing, different episodes, bad --model)."""
+
+
+def _load(pattern: str) -> list[tuple[str, dict]]:
+    dirs = sorted(glob.glob(pattern))
+    out = []
+    for d in dirs:
+        f = Path(d) / "results.json" if Path(d).is_dir() else Path(d)
+        if f.is_file():
+            out.append((str(f.parent), json.loads(f.read_text())))
+    if not out:
+        raise CompareError(f"'{pattern}' matches no eval sim output (a directory holding results.json)")
+    return out
+
+
+def _episodes_key(r: dict) -> tuple:
+    return (r["suite"], r["setting"], tuple((t, tuple(s)) for t, s in sorted(r["task_seeds"].items())))
+
+
+def newcombe_diff(k1: int, n1: int, k2: int, n2: int) -> tuple[float, float, float]:
+    """(p1 - p2, low, high): Newcombe's hybrid score interval for a difference of proportions."""
+    p1, p2 = k1 / n1, k2 / n2
+    l1, u1 = wilson_interval(k1, n1)
+    l2, u2 = wilson_interval(k2, n2)
+    d = p1 - p2
+    return d, d - math.sqrt((p1 - l1) ** 2 + (u2 - p2) ** 2), d + math.sqrt((u1 - p1) ** 2 + (p2 - l2) ** 2)
+
+
+def compare(models: list[tuple[str, str]]) -> dict:
+    if len(models) < 1:
+        raise CompareError("give at least one --model NAME=GLOB")
+    loaded = {name: _load(pattern) for name, pattern in models}
+    keys = {_episodes_key(r) for runs in loaded.values() for _, r in runs}
+    if len(keys) != 1:
+        raise CompareError("the evaluations ran different suites, settings, tasks or seeds; re-run them with "
+                           "`eval sim --seeds-from ONE/results.json` so every model meets the same episodes")
+    suite, setting, task_seeds = next(iter(keys))
+    tasks = [t for t, _ in task_seeds]
+    table: dict[str, dict] = {}
+    for name, runs in loaded.items():
+        row: dict[str, dict] = {}
+        for t in tasks:
+            k = sum(r["tasks"][t]["successes"] for _, r in runs)
+            n = sum(r["tasks"][t]["episodes"] for _, r in runs)
+            per_seed = [r["tasks"][t]["success"] for _, r in runs]
+            lo, hi = wilson_interval(k, n)
+            row[t] = {"success": k / n, "successes": k, "episodes": n, "ci95": [lo, hi],
+                      "seed_mean": statistics.fmean(per_seed),
+                      "seed_sd": statistics.stdev(per_seed) if len(per_seed) > 1 else None}
+        means = [r["mean_success"] for _, r in runs]
+        k = sum(v["successes"] for v in row.values())
+        n = sum(v["episodes"] for v in row.values())
+        table[name] = {"runs": [d for d, _ in runs], "tasks": row,
+                       "mean_success": statistics.fmean(v["success"] for v in row.values()),
+                       "seed_means": means, "seed_sd": statistics.stdev(means) if len(means) > 1 else None,
+                       "pooled": {"successes": k, "episodes": n, "ci95": list(wilson_interval(k, n))}}
+    first = models[0][0]
+    diffs = {}
+    for name in list(table)[1:]:
+        parts = [newcombe_diff(table[first]["tasks"][t]["successes"], table[first]["tasks"][t]["episodes"],
+                               table[name]["tasks"][t]["successes"], table[name]["tasks"][t]["episodes"])
+                 for t in tasks]
+        d = statistics.fmean(p[0] for p in parts)
+        lo = d - math.sqrt(sum((p[0] - p[1]) ** 2 for p in parts)) / len(parts)
+        hi = d + math.sqrt(sum((p[2] - p[0]) ** 2 for p in parts)) / len(parts)
+        diffs[f"{first} - {name}"] = {"mean_diff": d, "ci95": [lo, hi], "separated": lo > 0 or hi < 0,
+                                      "per_task": {t: {"diff": p[0], "ci95": [p[1], p[2]]} for t, p in zip(tasks, parts)}}
+    return {"suite": suite, "setting": setting, "tasks": tasks,
+            "episodes_per_task_per_run": len(task_seeds[0][1]), "models": table, "differences": diffs}
+
+
+def _cell(v: dict) -> str:
+    sd = "" if v["seed_sd"] is None else f" ({v['seed_mean']:.2f} ± {v['seed_sd']:.2f})"
+    return f"{v['success']:.2f} [{v['ci95'][0]:.2f}, {v['ci95'][1]:.2f}] {v['successes']}/{v['episodes']}{sd}"
+
+
+def markdown(c: dict) -> str:
+    names = list(c["models"])
+    lines = [f"### {c['suite']} / {c['setting']}: {', '.join(names)}", "",
+             ("Pooled success over all training seeds' episodes, [95% Wilson interval], successes/episodes, "
+             "(mean ± sd over training seeds)."), "",
+             "| task | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
+    for t in c["tasks"]:
+        lines.append(f"| {t} | " + " | ".join(_cell(c["models"][m]["tasks"][t]) for m in names) + " |")
+    cells = []
+    for m in names:
+        v = c["models"][m]
+        sd = "" if v["seed_sd"] is None else f" ± {v['seed_sd']:.2f} over {len(v['seed_means'])} seeds"
+        p = v["pooled"]
+        cells.append(f"**{v['mean_success']:.3f}**{sd}; pooled [{p['ci95'][0]:.2f}, {p['ci95'][1]:.2f}] "
+                     f"{p['successes']}/{p['episodes']}")
+    lines.append("| **mean over tasks** | " + " | ".join(cells) + " |")
+    for pair, d in c["differences"].items():
+        verdict = "separated" if d["separated"] else "not separated (interval contains 0)"
+        lines += ["", (f"Difference {pair}: {d['mean_diff']:+.3f}, 95% CI [{d['ci95'][0]:+.3f}, {d['ci95'][1]:+.3f}] "
+                      f"(Newcombe per task, combined): {verdict}.")]
+    return "\n".join(lines) + "\n"
+
+
+def plot(c: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    names, tasks = list(c["models"]), c["tasks"] + ["mean"]
+    x = np.arange(len(tasks))
+    w = 0.8 / len(names)
+    fig, ax = plt.subplots(figsize=(1.4 * len(tasks) + 2, 3.6))
+    for i, m in enumerate(names):
+        rows = c["models"][m]["tasks"]
+        vals = [rows[t]["success"] for t in c["tasks"]] + [c["models"][m]["mean_success"]]
+        lo = [rows[t]["ci95"][0] for t in c["tasks"]] + [c["models"][m]["pooled"]["ci95"][0]]
+        hi = [rows[t]["ci95"][1] for t in c["tasks"]] + [c["models"][m]["pooled"]["ci95"][1]]
+        err = np.clip([np.subtract(vals, lo), np.subtract(hi, vals)], 0, None)
+        ax.bar(x + (i - (len(names) - 1) / 2) * w, vals, w, yerr=err, capsize=3, label=m)
+    ax.set_xticks(x, tasks, rotation=20, ha="right")
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("success (95% Wilson)")
+    ax.set_title(f"{c['suite']} / {c['setting']}")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _model_arg(s: str) -> tuple[str, str]:
+    name, sep, pattern = s.partition("=")
+    if not sep or not name or not pattern:
+        raise argparse.ArgumentTypeError(f"--model {s!r}: expected NAME=GLOB (e.g. futureduet='runs/fd_s*/eval')")
+    return name, pattern
+
+
+def add_parser(sub) -> None:
+    s = sub.add_parser("compare", help="models side by side from their eval sim results, with intervals")
+    s.add_argument("--model", action="append", type=_model_arg, required=True, metavar="NAME=GLOB",
+                   help="a model and its eval sim output directories (one per training seed); repeat; "
+                        "differences are taken against the first")
+    s.add_argument("--out", required=True, help="output directory (compare.json, compare.md, compare.png)")
+
+
+def run(args) -> int:
+    try:
+        c = compare(args.model)
+    except CompareError as e:
+        print(f"futureduet eval compare: error: {e}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "compare.json").write_text(json.dumps(c, indent=2))
+    (out / "compare.md").write_text(markdown(c))
+    plot(c, out / "compare.png")
+    print(markdown(c))
+    print(f"wrote {out}/compare.json, compare.md, compare.png")
+    return 0
