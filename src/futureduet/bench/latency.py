@@ -10,7 +10,8 @@ Each is the median over `--runs` calls after `--warmup` calls, at batch size 1, 
 rounds so that drifting machine load affects all graphs alike. Also records parameter counts,
 the model FLOPs of one deployed call, and on a CPU the machine's measured GEMM peaks
 (bench/peaks.py) with the MFU against them. With `--dtype bfloat16` the fp32 deployed graph is
-timed in the same rounds too (`deployed_fp32_ms`), so the bf16 gain is a ratio of one run.
+timed in the same rounds too (`deployed_fp32_ms`), so the bf16 gain is a ratio of one run; with
+`--compile` so is the deployed graph after `compile_sampling()` (`deployed_compiled_ms`, `compile_s`).
 """
 
 from __future__ import annotations
@@ -69,18 +70,29 @@ def _count_flops(model, obs, noise, steps) -> int | None:
 
 
 def run(preset: str, runs: int, warmup: int, steps: int | None, device: str, dtype: torch.dtype,
-        probe: bool = True) -> dict:
+        probe: bool = True, compile_: bool = False) -> dict:
+    import copy
+
     graphs = _graphs(preset)
     if dtype != torch.float32:
-        import copy
-
         graphs["deployed_fp32"] = (graphs["deployed"][0], copy.deepcopy(graphs["deployed"][1]))
+    if compile_:
+        graphs["deployed_compiled"] = (graphs["deployed"][0], copy.deepcopy(graphs["deployed"][1]))
     prepared = {}
     for name, (cfg, model) in graphs.items():
         dt = torch.float32 if name == "deployed_fp32" else dtype
         model, obs = _to(model, cfg.fake_observation(1), device, dt)
         noise = torch.randn(1, cfg.horizon, cfg.action_dim, device=device, dtype=dt)
         prepared[name] = (model, obs, noise)
+    extra = {}
+    if compile_:
+        model, obs, noise = prepared["deployed_compiled"]
+        model.compile_sampling()
+        t0 = time.perf_counter()
+        got = model.sample_actions(obs, num_steps=steps, noise=noise)  # compiles
+        extra["compile_s"] = time.perf_counter() - t0
+        ref = prepared["deployed"][0].sample_actions(obs, num_steps=steps, noise=noise)
+        extra["compiled_max_abs_diff"] = float((got.float() - ref.float()).abs().max())
     load_before = list(os.getloadavg())
     times = {name: [] for name in prepared}
     sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
@@ -105,9 +117,11 @@ def run(preset: str, runs: int, warmup: int, steps: int | None, device: str, dty
         model = prepared["deployed"][0]
         gemm = gemm_probe(model_gemm_shapes(model.action_dit, cfg.horizon) + model_gemm_shapes(model.video_dit, 64))
         peak = gemm["peak_gflops"][torch.get_num_threads()]["bf16" if dtype == torch.bfloat16 else "fp32"]
-    extra = {}
     if "deployed_fp32" in med:
-        extra = {"deployed_fp32_ms": med["deployed_fp32"], "speedup_vs_fp32": med["deployed_fp32"] / med["deployed"]}
+        extra |= {"deployed_fp32_ms": med["deployed_fp32"], "speedup_vs_fp32": med["deployed_fp32"] / med["deployed"]}
+    if "deployed_compiled" in med:
+        extra |= {"deployed_compiled_ms": med["deployed_compiled"],
+                  "speedup_compiled": med["deployed"] / med["deployed_compiled"]}
     return {
         "preset": preset,
         "device": device if device == "cpu" else torch.cuda.get_device_name(),
@@ -148,6 +162,9 @@ def main(argv: list[str]) -> int:
         "make timings swing with machine load)",
     )
     p.add_argument("--no-probe", action="store_true", help="skip the CPU GEMM probe (no MFU)")
+    p.add_argument("--compile", action="store_true",
+                   help="also time the deployed graph with compile_sampling() (inductor) in the same rounds; "
+                   "its compile time and largest difference from eager go in the JSON")
     a = p.parse_args(argv)
     if a.preset is not None:
         print("futureduet bench latency: warning: --preset is deprecated, use --config", file=sys.stderr)
@@ -155,7 +172,8 @@ def main(argv: list[str]) -> int:
     if a.device == "cpu":
         torch.set_num_threads(a.threads)
     try:
-        result = run(a.preset, a.runs, a.warmup, a.steps, a.device, getattr(torch, a.dtype), probe=not a.no_probe)
+        result = run(a.preset, a.runs, a.warmup, a.steps, a.device, getattr(torch, a.dtype), probe=not a.no_probe,
+                     compile_=a.compile)
     except fd.ConfigError as e:
         p.error(str(e))
     out = Path(a.out)

@@ -21,6 +21,7 @@ A action dim, V wrist views, D_v / D_a expert widths.
 from __future__ import annotations
 
 import copy
+import weakref
 from contextlib import contextmanager
 
 import torch
@@ -47,6 +48,9 @@ from futureduet.models.wrist_predictor import WristPredictor
 
 LOSS_KEYS = ("total", "act", "rgb", "mask", "skeleton", "wrist")
 AUXILIARY_PARTS = ("dpt_decoder", "wrist_predictor")  # plus the codec's decoder
+# compile_sampling's compiled step per model, outside the module (deep copies and state dicts never
+# see it; it goes with the model).
+_COMPILED_VELOCITY: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 class FutureDuet(CheckpointMixin, nn.Module):
@@ -358,15 +362,38 @@ class FutureDuet(CheckpointMixin, nn.Module):
         elif tuple(noise.shape) != (b, c.horizon, c.action_dim):
             raise ValueError(f"noise must be {(b, c.horizon, c.action_dim)}, got {tuple(noise.shape)}")
 
+        step = _COMPILED_VELOCITY.get(self)
+        if step is None or self._probe is not None:  # the probe records from Python: eager only
+            step = FutureDuet._velocity
+
         def velocity(x, sigma):
-            stream, temb = self._action_stream(x, sigma)
-            _, xa, _ = self._joint(ctx_kv, text_kv, act_kv, None, stream)
+            v = step(self, x, sigma, ctx_kv, text_kv, act_kv)
             if self._probe is not None:
                 self._probe.next_step()
-            return self.action_dit.head(xa, temb)
+            return v
 
         sigmas = self.schedule.inference_sigmas(num_steps, device=dev)
         return euler_integrate(velocity, noise.to(dev, ctx.dtype), sigmas)
+
+    def _velocity(self, x, sigma, ctx_kv, text_kv, act_kv) -> torch.Tensor:
+        """One Euler step's action-flow velocity against the cached context, text and Duet K/V."""
+        stream, temb = self._action_stream(x, sigma)
+        _, xa, _ = self._joint(ctx_kv, text_kv, act_kv, None, stream)
+        return self.action_dit.head(xa, temb)
+
+    def compile_sampling(self, enabled: bool = True) -> FutureDuet:
+        """torch.compile (inductor) the per-Euler-step pass of `sample_actions` (the action expert over
+        the cached context K/V; the prefill, wrist pathway and Duet Interface run once per call and stay
+        eager). Opt-in: on the tiny preset (CPU, 1 thread) it took ~60 s to compile on a loaded 2-core
+        machine and then made a call 1.7x faster, close to eager (max abs difference ~5e-7), not equal
+        bit for bit (docs/performance.md). Recompiles for another batch size or dtype. Not kept by
+        `deploy()` or deep copies: compile the copy you run."""
+        if enabled:
+            # The plain function, not the bound method: the value must not keep its key alive.
+            _COMPILED_VELOCITY[self] = torch.compile(FutureDuet._velocity, dynamic=False)
+        else:
+            _COMPILED_VELOCITY.pop(self, None)
+        return self
 
     # ================================================================== deployment & diagnostics
     def deploy(self, inplace: bool = False) -> FutureDuet:
