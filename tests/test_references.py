@@ -15,9 +15,7 @@ NOT_OURS = {
     "docs/factorial_table.md",  # an --out path in an example command line (docs/studies.md)
 }
 # Pointed at but not written yet: listed so the test stays green and says what is open.
-PENDING = {
-    "docs/performance.md",  # scripts/precision_equivalence.sh (f1be729) cites its "bf16 equivalence" section
-}
+PENDING: set[str] = set()  # paths cited before they are written (none now)
 
 
 def referencing_files() -> list[Path]:
