@@ -65,3 +65,16 @@ def test_real_loop_is_timed_beside_the_fake_batch_step(tmp_path, tiny_dataset, t
 def test_real_loop_needs_its_cache(tmp_path, tiny_dataset, capsys):
     assert main(["--config", "tiny", "--out", str(tmp_path / "x.json"), "--data", str(tiny_dataset)]) == 2
     assert "--data and --cache go together" in capsys.readouterr().err
+
+
+def test_profile_records_the_top_ops(tmp_path, capsys):
+    out = tmp_path / "prof.json"
+    assert main(["--config", "tiny", "--out", str(out), "--batch-size", "1", "--steps", "1", "--warmup", "0",
+                 "--no-probe", "--no-flops", "--profile", "1"]) == 0
+    prof = json.loads(out.read_text())["profile"]
+    ops = [r["op"] for r in prof["top_ops"]]
+    assert prof["steps"] == 1 and prof["op_calls_per_step"] > 1000 and len(ops) == 20
+    assert any("mm" in op for op in ops)  # the linear layers are among the top ops
+    shares = [r["self_cpu_share"] for r in prof["top_ops"]]
+    assert shares == sorted(shares, reverse=True) and 0 < sum(shares) <= 1 + 1e-9
+    assert "| op | self CPU share | calls/step |" in capsys.readouterr().out

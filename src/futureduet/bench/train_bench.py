@@ -107,6 +107,32 @@ def _time_arms(arms: dict, batch, warmup: int, steps: int, sync) -> dict[str, li
     return times
 
 
+def _profile(arm: dict, batch, steps: int, top: int = 20) -> dict:
+    """torch.profiler over `steps` steps of one arm: the top ops by self CPU time, each with its share
+    of all ops' self time and its calls per step (docs/performance.md records these tables)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    acts = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if torch.cuda.is_available() else [])
+    with profile(activities=acts) as p:
+        for i in range(steps):
+            arm["step"](batch, 1000 + i)
+    events = p.key_averages()
+    total = sum(e.self_cpu_time_total for e in events) or 1
+    rows = sorted(events, key=lambda e: -e.self_cpu_time_total)[:top]
+    return {"steps": steps, "self_cpu_ms_per_step": total / steps / 1e3,
+            "op_calls_per_step": sum(e.count for e in events) / steps,
+            "top_ops": [{"op": e.key, "self_cpu_share": e.self_cpu_time_total / total,
+                         "calls_per_step": e.count / steps} for e in rows]}
+
+
+def profile_table(prof: dict) -> str:
+    """Markdown table of `_profile`'s top ops."""
+    lines = [f"{prof['self_cpu_ms_per_step']:.0f} ms self CPU per step, {prof['op_calls_per_step']:.0f} op calls per step",
+             "| op | self CPU share | calls/step |", "|---|---:|---:|"]
+    lines += [f"| `{r['op']}` | {r['self_cpu_share']:.1%} | {r['calls_per_step']:.0f} |" for r in prof["top_ops"]]
+    return "\n".join(lines)
+
+
 def _real_loop(cfg, a) -> dict:
     """Step times of the real `futureduet train` loop on --data/--cache (everything a run pays per
     step: loader, logging, digests, EMA, guard), from the gaps between loop iterations; the last
@@ -233,6 +259,9 @@ def run(a) -> dict:
         result["eager_fp32"] = {"step_time_s": ref_s, "step_time_s_all": times["eager_fp32"],
                                 "samples_per_s": a.batch_size / ref_s}
         result["speedup_vs_eager_fp32"] = ref_s / step_s
+    if a.profile:
+        result["profile"] = _profile(arms["run"], batch, a.profile)
+        print(profile_table(result["profile"]))
     if a.data:
         del arms, batch
         result["real_loop"] = _real_loop(cfg, a)
@@ -276,6 +305,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--teacher", default=None, help="the wrist teacher the cache was built with (as `train --teacher`)")
     p.add_argument("--num-workers", type=int, default=2, help="loader workers of the real loop (--data)")
     p.add_argument("--no-probe", action="store_true", help="skip the GEMM probe (CPU MFU then stays empty)")
+    p.add_argument("--profile", type=int, default=0, metavar="N",
+                   help="after timing, torch.profiler over N more steps: top ops by self CPU time in the JSON "
+                   "('profile') and printed as a table")
     p.add_argument("--parallel-runs", type=int, default=1, metavar="N",
                    help="N independent bench processes at once (one per core: a study's arms side by side); "
                    "the JSON sums their samples/s")
