@@ -12,6 +12,7 @@ BENCHES = {
     "train": "futureduet.bench.train_bench",
     "serve": "futureduet.bench.serve_bench",
     "precision": "futureduet.bench.precision_check",
+    "against": "futureduet.bench.against",
 }
 
 
