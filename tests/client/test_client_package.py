@@ -73,15 +73,29 @@ def test_broker_for_policy_reads_the_metadata():
     np.testing.assert_array_equal(acts[3], [20, 21])  # the second chunk's first action
 
 
-def test_eval_sim_drives_its_policy_through_the_broker():
-    from futureduet.eval.sim_eval import BrokeredPolicy
+def test_run_episode_executes_chunks_through_the_broker():
+    # sim/rollout.py has no chunk queue of its own: eval sim hands it the broker.
+    from futureduet.sim.rollout import run_episode
+
+    class Env:
+        suite = type("S", (), {"image_keys": ("observation/image",), "action_dim": 2, "name": "fake"})()
+        task = type("T", (), {"name": "t"})()
+        steps = 0
+
+        def reset(self, seed):
+            return {"observation/image": np.zeros((2, 2, 3), np.uint8)}
+
+        @property
+        def done_by_time(self):
+            return self.steps >= 3
+
+        def step(self, action):
+            self.steps += 1
+            return type("R", (), {"obs": self.reset(0), "success": False})()
 
     pol = _Chunks()
-    wrapped = BrokeredPolicy(pol, 2)
-    wrapped.reset()
-    out = [wrapped.infer({})["actions"] for _ in range(3)]
-    assert all(a.shape == (1, 2) for a in out)
-    assert pol.calls == ["reset", "infer", "observe", "infer"]
+    res = run_episode(Env(), ActionChunkBroker(pol, 2), seed=0)
+    assert res.length == 3 and pol.calls == ["reset", "infer", "observe", "infer"]
 
 
 def test_libero_and_robotwin_default_to_the_metadata(tmp_path):

@@ -28,7 +28,9 @@ def test_skeleton_maps_cover_projected_links(quick_demos):
     assert maps.shape == (t, 1, h, w) and 0.0 <= maps.min() and maps.max() <= 1.0
     uv, front = oracle.projected_links(rec["link_positions"], rec["intrinsics"], rec["extrinsics"])
     inside = front & (uv[..., 0] >= 0) & (uv[..., 0] < w) & (uv[..., 1] >= 0) & (uv[..., 1] < h)
-    assert inside.mean() > 0.5  # most of the arm is in view
+    # The main view is framed on the workspace (sim/metaworld_env.py MAIN_VIEW): the arm's base links
+    # leave the image, the hand and both finger pads (the last three links) never do.
+    assert inside[:, -3:].all() and inside.mean() > 0.25
     cols, rows = np.floor(uv[..., 0]).astype(int), np.floor(uv[..., 1]).astype(int)
     ti, li = np.nonzero(inside)
     assert (maps[ti, 0, rows[ti, li], cols[ti, li]] > 0.5).all()

@@ -109,21 +109,6 @@ class _PlainClient:
         return self._client.infer(obs)
 
 
-class BrokeredPolicy:
-    """A chunk policy behind the one chunk executor (`futureduet.client.ActionChunkBroker`, which
-    the LIBERO and RoboTwin clients use too): `run_episode` gets one action per step from it, so
-    re-planning, observing the frames in between and episode resets follow the broker's rules."""
-
-    def __init__(self, policy, replan_steps: int):
-        self.broker = ActionChunkBroker(policy, replan_steps)
-
-    def reset(self) -> None:
-        self.broker.reset()
-
-    def infer(self, obs: dict) -> dict:
-        return {"actions": self.broker.step(obs)[None]}
-
-
 def load_policy(policy: str, env=None, client: str = "exact"):
     """Returns (policy object with reset/infer, metadata dict)."""
     kind = policy_kind(policy)
@@ -208,7 +193,7 @@ def eval_job(cfg_dict: dict, task: str, seed: int, video: bool) -> dict:
         else:
             policy, meta = worker_policy(cfg.policy, cfg.client)
         replan = replan_steps_from(meta, cfg.replan_steps)  # default: the checkpoint's metadata
-        res = run_episode(env, BrokeredPolicy(policy, replan), seed, replan_steps=1, video=video)
+        res = run_episode(env, ActionChunkBroker(policy, replan), seed, video=video)
     except Exception as e:  # noqa: BLE001 - one broken episode must not stop the run
         return {"task": task, "seed": seed, "success": False, "length": 0, "seconds": 0.0,
                 "error": f"{type(e).__name__}: {e}"}

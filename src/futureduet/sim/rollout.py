@@ -1,8 +1,10 @@
-"""Run one episode of a benchmark task with a chunked policy and record what happened.
+"""Run one episode of a benchmark task with a step policy and record what happened.
 
 Shared by `sim demos` (expert, recording frames and oracle targets) and `eval sim` (any policy,
-recording only success and optionally a video). Action chunks: the policy returns (H, A); the
-first `replan_steps` actions are executed before the policy is queried again (openpi style).
+recording only success and optionally a video). `run_episode` asks its policy for one action per
+control step: a chunked model policy goes behind `futureduet.client.ActionChunkBroker`, the one
+chunk executor (re-planning every `replan_steps`, observing the frames in between), which the
+LIBERO and RoboTwin clients use too.
 """
 
 from __future__ import annotations
@@ -17,13 +19,16 @@ from futureduet.sim.base_env import BenchEnv
 from futureduet.sim.suites import SuiteSpec, TaskSpec, dataset_key
 
 
-class ChunkPolicy(Protocol):
+class StepPolicy(Protocol):
+    """What `run_episode` drives: `ActionChunkBroker` or `ExpertPolicy`."""
+
     def reset(self) -> None: ...
-    def infer(self, obs: dict) -> dict: ...
+    def step(self, obs: dict) -> np.ndarray: ...
 
 
 class ExpertPolicy:
-    """The task's scripted expert as a policy (privileged: it reads the simulator state)."""
+    """The task's scripted expert as a policy (privileged: it reads the simulator state). Also a
+    one-action chunk policy (`infer`), so `eval sim --policy expert` runs behind the broker."""
 
     replan_steps = 1
 
@@ -34,8 +39,11 @@ class ExpertPolicy:
         if hasattr(self.env, "reset_expert"):
             self.env.reset_expert()
 
+    def step(self, obs: dict) -> np.ndarray:
+        return self.env.expert_action()
+
     def infer(self, obs: dict) -> dict:
-        return {"actions": self.env.expert_action()[None]}
+        return {"actions": self.step(obs)[None]}
 
 
 def make_env(suite: SuiteSpec, task: TaskSpec, setting: str, image_size: int = 64) -> BenchEnv:
@@ -79,8 +87,7 @@ def side_by_side(obs: dict, keys: tuple[str, ...]) -> np.ndarray:
     return np.concatenate(views, axis=1)
 
 
-def run_episode(env: BenchEnv, policy: ChunkPolicy, seed: int, *, replan_steps: int = 1,
-                record: bool = False, oracle: bool = False, video: bool = False,
+def run_episode(env: BenchEnv, policy: StepPolicy, seed: int, *, record: bool = False, oracle: bool = False, video: bool = False,
                 tail_steps: int = 0) -> EpisodeResult:
     """Reset with `seed`; step until success (+ `tail_steps` expert-free extra steps of the same
     policy, so demos show the settled end state) or the task's time limit."""
@@ -92,19 +99,12 @@ def run_episode(env: BenchEnv, policy: ChunkPolicy, seed: int, *, replan_steps: 
     buf: dict[str, list] = {k: [] for k in (*img_keys, "observation/state", "action", "success")}
     masks, links = [], []
     frames_video = [side_by_side(obs, img_keys)] if video else []
-    success, extra, queue = False, 0, []
+    success, extra = False, 0
     while not env.done_by_time:
-        if not queue:
-            chunk = np.asarray(policy.infer(obs)["actions"], dtype=np.float32)
-            if chunk.ndim != 2 or chunk.shape[1] != suite.action_dim:
-                raise ValueError(f"policy returned actions of shape {chunk.shape}; suite "
-                                 f"'{suite.name}' needs (H, {suite.action_dim})")
-            queue = list(chunk[: max(1, replan_steps)])
-        elif hasattr(policy, "observe"):
-            # Frames executed between re-plans still enter the policy's episode history: the
-            # wrist pathway reads the last few frames at the control rate.
-            policy.observe(obs)
-        action = queue.pop(0)
+        action = np.asarray(policy.step(obs), dtype=np.float32)
+        if action.shape != (suite.action_dim,):
+            raise ValueError(f"policy returned an action of shape {action.shape}; suite "
+                             f"'{suite.name}' needs ({suite.action_dim},)")
         if record:
             for k in (*img_keys, "observation/state"):
                 buf[k].append(obs[k])
