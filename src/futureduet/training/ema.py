@@ -25,9 +25,10 @@ class EMA:
     def update(self, model: torch.nn.Module) -> None:
         d = self._rate()
         self.updates += 1
-        for n, p in model.named_parameters():
-            if n in self.shadow:
-                self.shadow[n].lerp_(p.detach().float(), 1 - d)
+        pairs = [(self.shadow[n], p.detach().float()) for n, p in model.named_parameters() if n in self.shadow]
+        if pairs:  # one fused call, not ~300 small lerp_ kernels per step (docs/performance.md)
+            shadow, params = zip(*pairs)
+            torch._foreach_lerp_(list(shadow), list(params), 1 - d)
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {**self.shadow, "__updates__": torch.tensor([self.updates], dtype=torch.int64)}
