@@ -6,10 +6,10 @@
 Every stage is a typed stage of `futureduet.pipeline`, run in this process, under its one
 skip/resume rule: re-running after an interruption skips finished stages and continues the rest.
 Sized to finish in about 30 minutes on 2 CPU cores (README, "what to expect"); the tiny model
-trains for minutes, so its success on mw-quick is low: the demo shows the pipeline, not the paper.
+trains with the CPU recipe of docs/recipe.md (2,000 steps, lr 3e-4, EMA) for about 17 minutes.
 
     python -m futureduet demo [--out demo_out] [--episodes 10] [--teacher-steps 100]
-                              [--train-steps 600] [--batch-size 8] [--eval-episodes 5]
+                              [--train-steps 2000] [--batch-size 8] [--eval-episodes 20]
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
 
+from futureduet.training.recipe import TINY_RECIPE  # torch-free: imported after the env defaults above
+
 SUITE = "mw-quick"
 PRESET = "tiny"
 
@@ -35,9 +37,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="demo_out")
     p.add_argument("--episodes", type=int, default=10, help="expert demos per task")
     p.add_argument("--teacher-steps", type=int, default=100)
-    p.add_argument("--train-steps", type=int, default=600)
+    p.add_argument("--train-steps", type=int, default=TINY_RECIPE["steps"])
     p.add_argument("--batch-size", type=int, default=8)
-    p.add_argument("--eval-episodes", type=int, default=5, help="evaluation episodes per task")
+    p.add_argument("--eval-episodes", type=int, default=20, help="evaluation episodes per task")
     p.add_argument("--workers", type=int, default=1, help="sim worker processes (demos, eval)")
     p.add_argument("--threads", type=int, default=1, help="torch threads for training")
     return p
@@ -70,7 +72,8 @@ def main(argv: list[str] | None = None) -> int:
         stage(pl.cache, pl.CacheConfig(model=model, data=str(data), out=str(cache)))
         trained = stage(pl.train, TrainConfig(
             model=model, out=str(run), data=str(data), cache=str(cache), steps=a.train_steps,
-            batch_size=a.batch_size, save_every=max(a.train_steps // 4, 1), keep_last=2, threads=a.threads,
+            batch_size=a.batch_size, lr=TINY_RECIPE["lr"], ema_decay=TINY_RECIPE["ema_decay"],
+            save_every=max(a.train_steps // 4, 1), keep_last=2, threads=a.threads,
             num_workers=1, progress=progress))
         ev = stage(pl.evaluate, EvalConfig(policy=str(trained["deployed"]), suite=SUITE, episodes=a.eval_episodes,
                                            out=str(run / "eval"), workers=a.workers, videos=4, progress=progress))

@@ -11,6 +11,8 @@ import argparse
 import json
 import sys
 
+from futureduet.training.recipe import TINY_RECIPE
+
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="futureduet study", description="controlled studies (docs/studies.md)")
@@ -26,7 +28,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--data", default=None, help="reuse a `sim demos` dataset")
     r.add_argument("--teacher", default=None, help="reuse a pretrained teacher")
     r.add_argument("--teacher-steps", type=int, default=100)
-    r.add_argument("--train-steps", type=int, default=600)
+    r.add_argument("--train-steps", type=int, default=TINY_RECIPE["steps"])
     r.add_argument("--batch-size", type=int, default=8)
     r.add_argument("--seeds", default="0", help="training seeds, e.g. 0,1,2 (the paper: three)")
     r.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes per task and seed")

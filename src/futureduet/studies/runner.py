@@ -43,6 +43,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from futureduet.sim.suites import EVAL_SEED_BASE, get_suite, resolve_run
 from futureduet.studies import budget
 from futureduet.studies.specs import Arm, get_study, preset_for_suite
+from futureduet.training.recipe import TINY_RECIPE, recipe_for
 
 
 @dataclass(frozen=True)
@@ -56,7 +57,7 @@ class StudyConfig:
     data: str | None = None  # an existing `sim demos` dataset instead of generating one
     teacher: str | None = None  # an existing teacher instead of pretraining one
     teacher_steps: int = 100
-    train_steps: int = 600
+    train_steps: int = TINY_RECIPE["steps"]  # the tiny recipe (training/recipe.py)
     batch_size: int = 8
     seeds: tuple[int, ...] = (0,)
     eval_episodes: int = 10
@@ -231,6 +232,7 @@ class Study:
             trained = pl.train(TrainConfig(
                 model=cfg, out=str(run), data=str(self.data), cache=str(cache), steps=c.train_steps,
                 batch_size=c.batch_size, seed=seed, save_every=max(c.train_steps // 4, 1), keep_last=1,
+                **{k: v for k, v in recipe_for(cfg).items() if k != "steps"},
                 threads=c.threads, num_workers=1, progress=False))
             train_run = pl.run_id(run, "train")
             if train_run != before and c.train_steps > start:

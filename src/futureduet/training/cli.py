@@ -47,6 +47,7 @@ def parse_args(argv: list[str]):
 
     from futureduet.configs.overrides import load_config, refuse_set, with_teacher
     from futureduet.training.config import TrainConfig
+    from futureduet.training.recipe import recipe_for
 
     refuse_set(list(argv), "futureduet train")
     name, rest = _pop_option(list(argv), "--config")
@@ -58,7 +59,8 @@ def parse_args(argv: list[str]):
 
         default = TrainConfig.from_dict(json.loads((Path(out) / "train_config.json").read_text()))
     else:
-        default = TrainConfig(model=load_config(name or "tiny"))
+        model = load_config(name or "tiny")
+        default = TrainConfig(model=model, **recipe_for(model))  # tiny sizes: the CPU recipe (docs/recipe.md)
     default = dataclasses.replace(default, model=with_teacher(default.model, teacher))
     cfg = tyro.cli(TrainConfig, default=default, args=rest, prog="futureduet train",
                    description="train a FutureDuet model (docs/training.md). Also: --config PRESET|config.json "
@@ -73,7 +75,9 @@ def default_threads(cfg) -> int | None:
 
     if torch.cuda.is_available():
         return None
-    return 1 if cfg.model.video.inner_dim <= 256 else None
+    from futureduet.training.recipe import is_tiny
+
+    return 1 if is_tiny(cfg.model) else None
 
 
 def main(argv: list[str] | None = None) -> int:
