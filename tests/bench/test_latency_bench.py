@@ -27,3 +27,12 @@ def test_fp32_latency_has_no_duplicate_reference(tmp_path):
                  "--no-probe"]) == 0
     r = json.loads(out.read_text())
     assert "deployed_fp32_ms" not in r and r["mfu"] is None and r["flops_per_call"] > 0
+
+
+def test_heavy_encoder_preset_has_a_baseline(tmp_path):
+    # The baseline graph keeps the preset's sizes but not its teacher encoder (it needs the separate pathway).
+    out = tmp_path / "lat.json"
+    assert main(["--config", "tiny-heavy-encoder", "--out", str(out), "--runs", "1", "--warmup", "0", "--steps", "1",
+                 "--no-probe"]) == 0
+    r = json.loads(out.read_text())
+    assert r["flops_per_call"] > 0

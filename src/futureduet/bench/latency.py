@@ -35,8 +35,12 @@ def _graphs(preset: str) -> dict:
     cfg = fd.get_config(preset)
     if cfg.wrist.pathway != "separate":
         raise SystemExit(f"bench latency: preset '{preset}' has no separate wrist pathway; pass a FutureDuet preset")
-    base = variant(cfg, pathway="unified", wrist_target="rgb", main_targets=("rgb",), name=f"{preset}/unified-baseline")
-    main_only = variant(cfg, pathway="none", wrist_target="none", main_targets=("rgb",), name=f"{preset}/main-only")
+    # The baseline and main-only graphs have no wrist encoder of their own: a heavy-encoder preset's
+    # `wrist.encoder teacher` is reset (it needs the separate pathway) so every preset has a baseline.
+    base = variant(cfg, pathway="unified", wrist_target="rgb", main_targets=("rgb",), wrist_encoder="online",
+                   name=f"{preset}/unified-baseline")
+    main_only = variant(cfg, pathway="none", wrist_target="none", main_targets=("rgb",), wrist_encoder="online",
+                        name=f"{preset}/main-only")
     torch.manual_seed(0)
     training = cfg.create_model().eval()
     return {
