@@ -112,7 +112,7 @@ def test_budget_cuts_episodes_then_seeds_then_arms_and_says_so():
 
 def test_budget_dry_run_prints_what_it_cut(tmp_path, capsys):
     args = ["study", "run", "wrist", "--suite", "mw10", "--seeds", "0,1,2", "--eval-episodes", "20", "--out",
-            str(tmp_path), "--dry-run"]
+            str(tmp_path), "--dry-run", "--train-steps", "600"]
     assert cli(args + ["--budget-hours", "1"]) == 0
     cap = capsys.readouterr()
     plan = json.loads(cap.out)

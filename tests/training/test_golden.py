@@ -31,7 +31,7 @@ def _config(out: Path):
 
     from futureduet.training.cli import parse_args
 
-    return parse_args(train_args(out, "--steps", 3, "--grad-accum", 2, "--ema-decay", 0.9, "--save-every", 2,
+    return parse_args(train_args(out, "--steps", 3, "--lr", 1e-4, "--grad-accum", 2, "--ema-decay", 0.9, "--save-every", 2,
                                  "--mixed-precision", "no", "--seed", 7))
 
 

@@ -56,7 +56,8 @@ def test_frozen_parts_not_in_optimizer(tmp_path):
     in_opt = {id(p) for g in opt.param_groups for p in g["params"]}
     frozen = list(model.codec.parameters()) + list(model.wrist_encoder.teacher.parameters())
     assert frozen and not any(id(p) in in_opt for p in frozen)
-    assert cfg.lr == 1e-4 and tuple(cfg.betas) == (0.9, 0.95) and cfg.weight_decay == 0.01 and cfg.grad_clip == 1.0
+    # Fast-WAM's optimiser; tiny sizes take the CPU recipe's lr (training/recipe.py, tests/training/test_recipe.py).
+    assert cfg.lr == 3e-4 and tuple(cfg.betas) == (0.9, 0.95) and cfg.weight_decay == 0.01 and cfg.grad_clip == 1.0
     assert get_config("tiny").name == "tiny"
 
 

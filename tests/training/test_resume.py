@@ -56,7 +56,7 @@ def test_resume_errors(tmp_path, capsys):
     assert main(train_args(run, "--steps", 2, "--save-every", 1)) == 0
     assert main(train_args(run, "--steps", 2)) == 2  # would silently mix two runs
     assert "--resume" in capsys.readouterr().err
-    assert main(train_args(run, "--steps", 2, "--lr", "3e-4", "--resume")) == 2
+    assert main(train_args(run, "--steps", 2, "--lr", "5e-4", "--resume")) == 2
     assert "lr" in capsys.readouterr().err
 
 
