@@ -26,7 +26,10 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
 
-from futureduet.training.recipe import TINY_RECIPE  # torch-free: imported after the env defaults above
+from futureduet.training.recipe import (  # torch-free: imported after the env defaults above
+    TINY_RECIPE,
+    recipe_for,
+)
 
 SUITE = "mw-quick"
 PRESET = "tiny"
@@ -71,9 +74,8 @@ def main(argv: list[str] | None = None) -> int:
         model = with_teacher(model, str(teacher))
         stage(pl.cache, pl.CacheConfig(model=model, data=str(data), out=str(cache)))
         trained = stage(pl.train, TrainConfig(
-            model=model, out=str(run), data=str(data), cache=str(cache), steps=a.train_steps,
-            batch_size=a.batch_size, lr=TINY_RECIPE["lr"], ema_decay=TINY_RECIPE["ema_decay"],
-            save_every=max(a.train_steps // 4, 1), keep_last=2, threads=a.threads,
+            model=model, out=str(run), data=str(data), cache=str(cache), **dict(recipe_for(model), steps=a.train_steps),
+            batch_size=a.batch_size, save_every=max(a.train_steps // 4, 1), keep_last=2, threads=a.threads,
             num_workers=1, progress=progress))
         ev = stage(pl.evaluate, EvalConfig(policy=str(trained["deployed"]), suite=SUITE, episodes=a.eval_episodes,
                                            out=str(run / "eval"), workers=a.workers, videos=4, progress=progress))

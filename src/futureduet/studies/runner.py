@@ -230,9 +230,8 @@ class Study:
             start = list_checkpoints(run / "checkpoints")[-1][0] if last is not None else 0
             before = pl.run_id(run, "train")
             trained = pl.train(TrainConfig(
-                model=cfg, out=str(run), data=str(self.data), cache=str(cache), steps=c.train_steps,
+                model=cfg, out=str(run), data=str(self.data), cache=str(cache), **dict(recipe_for(cfg), steps=c.train_steps),
                 batch_size=c.batch_size, seed=seed, save_every=max(c.train_steps // 4, 1), keep_last=1,
-                **{k: v for k, v in recipe_for(cfg).items() if k != "steps"},
                 threads=c.threads, num_workers=1, progress=False))
             train_run = pl.run_id(run, "train")
             if train_run != before and c.train_steps > start:
