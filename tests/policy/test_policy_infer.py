@@ -175,3 +175,17 @@ def test_any_image_size_refuses_empty_images(tiny_policy, text_encoder):
     for shape in [(0, 0, 3), (0, 64, 3), (64, 0, 3)]:
         with pytest.raises(ObservationError, match=r"observation/image: expected shape \[>=1, >=1, 3\]"):
             policy.infer({**obs, "observation/image": np.zeros(shape, np.uint8)})
+
+
+@pytest.mark.slow  # inductor compiles the Euler step on the first infer: about a minute on 2 cores
+def test_compiled_policy_agrees_with_eager(tiny_checkpoint, text_encoder):
+    """`Policy(compile=True)` (serve --compile) returns what the eager policy returns, within the
+    compiler's rounding, over several re-plans of one episode; the metadata says it is compiled."""
+    eager = Policy.from_pretrained(tiny_checkpoint, text_encoder=text_encoder, device="cpu", seed=5)
+    compiled = Policy.from_pretrained(tiny_checkpoint, text_encoder=text_encoder, device="cpu", seed=5, compile=True)
+    assert compiled.metadata["compiled_sampling"] is True and eager.metadata["compiled_sampling"] is False
+    for step in range(3):
+        obs = fake_policy_observation(eager.config, seed=step)
+        a, b = eager.infer(obs)["actions"], compiled.infer(obs)["actions"]
+        assert b.shape == a.shape and np.isfinite(b).all()
+        np.testing.assert_allclose(b, a, rtol=1e-4, atol=1e-4)

@@ -104,9 +104,18 @@ class Policy:
         seed: int = 0,
         extra_metadata: dict | None = None,
         max_prompt_chars: int = MAX_PROMPT_CHARS,
+        compile: bool = False,
     ) -> Policy:
+        """`compile=True` compiles the model's per-Euler-step pass with inductor
+        (`FutureDuet.compile_sampling`): the first `infer` pays the compile (~1 min for tiny on a
+        2-core CPU), later calls are ~1.7-2.2x faster and agree with eager within ~1e-6, not bit
+        for bit (docs/performance.md). Off by default for that reason."""
         device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         model = model.to(device).eval()
+        if compile:
+            if not hasattr(model, "compile_sampling"):
+                raise TypeError(f"compile=True needs a FutureDuet model; got {type(model).__name__}")
+            model.compile_sampling()
         normalizer = None
         if norm_stats is not None:
             from futureduet.data.normalization import Normalizer
@@ -145,6 +154,7 @@ class Policy:
             "protocol": "openpi-websocket msgpack-numpy",
             "extensions": ["control/reset", "control/observe_only"],
             "history_contract": history_contract(cfg),
+            "compiled_sampling": bool(compile),
             **(extra_metadata or {}),
         }
         shared = _Shared(cfg, model, normalizer, prompts, device, spec, metadata, steps, threading.Lock())

@@ -44,6 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--num-steps", type=int, default=None, help="flow steps (default: the config's)")
     p.add_argument("--seed", type=int, default=0, help="seed of each session's noise generator")
+    p.add_argument("--compile", action="store_true",
+                   help="torch.compile (inductor) the per-Euler-step pass: the first query pays ~1 min "
+                        "(tiny, CPU), later ones are ~2x faster; agrees with eager within ~1e-6, not bitwise")
     p.add_argument(
         "--any-image-size",
         action="store_true",
@@ -135,6 +138,7 @@ def load_policy(args: argparse.Namespace):
         any_image_size=args.any_image_size,
         max_prompt_chars=args.max_prompt_chars or MAX_PROMPT_CHARS,
         verify=not args.no_verify,
+        compile=args.compile,
     )
     threads = args.threads
     if threads is None and policy._s.device.type == "cpu":

@@ -72,8 +72,10 @@ class BatchStream:
         self.batches_per_epoch = len(self.sampler.order()) // batch_size
         self.loader = torch.utils.data.DataLoader(
             self.dataset, batch_size=batch_size, sampler=self.sampler, num_workers=num_workers, drop_last=True,
-            # Not persistent: each epoch (and each resume) re-creates the iterator with a new skip.
-            persistent_workers=False,
+            # Persistent: the workers (and their decoded-frame caches) live for the whole run. Each
+            # epoch's `iter(loader)` still re-iterates the sampler in this process, so the epoch's
+            # order and resume skip apply; per-sample randomness is keyed by (seed, epoch, index).
+            persistent_workers=num_workers > 0,
             multiprocessing_context="fork" if num_workers > 0 else None,
             worker_init_fn=worker_init,
         )
