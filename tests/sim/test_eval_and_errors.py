@@ -83,3 +83,34 @@ def test_one_process_evaluates_each_policy_it_is_given(tmp_path):
     assert pb2 is not pb
     wa = next(iter(pa.model.state_dict().values()))
     assert torch.equal(next(iter(pb2.model.state_dict().values())), wa)
+
+
+@pytest.mark.slow
+def test_resume_with_other_settings_is_refused_and_loses_nothing(tmp_path, capsys):
+    from futureduet.eval.cli import main
+
+    out = tmp_path / "ev"
+    base = ["sim", "--policy", "expert", "--suite", "mw-quick", "--tasks", "drawer-close", "--out", str(out),
+            "--videos", "0", "--no-progress"]
+    assert main([*base, "--episodes", "1"]) == 0
+    episodes = sorted((out / "episodes").rglob("*.json"))
+    assert main([*base, "--episodes", "1", "--replan-steps", "4"]) == 2
+    err = capsys.readouterr().err
+    assert "another evaluation" in err and "replan_steps: None -> 4" in err
+    assert sorted((out / "episodes").rglob("*.json")) == episodes  # nothing written or removed
+    assert main([*base, "--episodes", "2"]) == 0  # more episodes, same settings: resumes
+    assert json.loads((out / "results.json").read_text())["tasks"]["drawer-close"]["episodes"] == 2
+
+
+def test_num_steps_sets_the_checkpoints_flow_steps_and_only_theirs(tmp_path, capsys):
+    from futureduet.eval.cli import main
+    from futureduet.eval.sim_eval import load_policy
+    from futureduet.policy.testing import make_tiny_checkpoint
+
+    ckpt = make_tiny_checkpoint(tmp_path / "c", "tiny")
+    pol, meta = load_policy(str(ckpt), num_steps=3)
+    assert meta["num_inference_steps"] == 3 and pol._s.num_steps == 3
+    with pytest.raises(ValueError, match="serve --num-steps"):
+        load_policy("ws://127.0.0.1:9", num_steps=3)
+    assert main(["sim", "--policy", str(ckpt), "--suite", "mw-quick", "--num-steps", "0", "--out", str(tmp_path / "e")]) == 2
+    assert "--num-steps must be >= 1" in capsys.readouterr().err

@@ -29,6 +29,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--tasks", default="", help="comma-separated subset of the suite's tasks")
     s.add_argument("--replan-steps", type=int, default=None,
                    help="actions executed per policy call (default: the policy's metadata)")
+    s.add_argument("--num-steps", type=int, default=None,
+                   help="flow (Euler) steps per action chunk, checkpoints only (default: the checkpoint's config)")
     s.add_argument("--videos", type=int, default=3, help="rollout videos (first episode of N tasks)")
     s.add_argument("--allow-demo-seeds", action="store_true")
     s.add_argument("--no-progress", action="store_true")
@@ -54,13 +56,16 @@ def main(argv: list[str]) -> int:
         print("futureduet eval: error: --seeds-from takes the episodes and seeds from that file; "
               "drop --episodes / --seed", file=sys.stderr)
         return 2
+    if args.num_steps is not None and args.num_steps < 1:
+        print(f"futureduet eval: error: --num-steps must be >= 1 (got {args.num_steps})", file=sys.stderr)
+        return 2
     try:
         cfg = EvalConfig(policy=args.policy, suite=args.suite, setting=args.setting,
                          episodes=20 if args.episodes is None else args.episodes,
                          seed=EVAL_SEED_BASE if args.seed is None else args.seed, out=args.out,
                          workers=args.workers, image_size=args.image_size,
                          tasks=tuple(t for t in args.tasks.split(",") if t), replan_steps=args.replan_steps,
-                         videos=args.videos, allow_demo_seeds=args.allow_demo_seeds,
+                         num_steps=args.num_steps, videos=args.videos, allow_demo_seeds=args.allow_demo_seeds,
                          progress=not args.no_progress, seeds_from=args.seeds_from, client=args.client)
         summary = run_eval(cfg)
     except (UnknownNameError, ValueError, ConnectionError, FileNotFoundError) as e:

@@ -50,6 +50,7 @@ class EvalConfig:
     image_size: int = 64
     tasks: tuple[str, ...] = ()
     replan_steps: int | None = None  # None: the policy's own metadata["replan_steps"]
+    num_steps: int | None = None  # flow (Euler) steps per chunk; None: the checkpoint's config
     videos: int = 3
     allow_demo_seeds: bool = False
     progress: bool = True
@@ -109,9 +110,12 @@ class _PlainClient:
         return self._client.infer(obs)
 
 
-def load_policy(policy: str, env=None, client: str = "exact"):
+def load_policy(policy: str, env=None, client: str = "exact", num_steps: int | None = None):
     """Returns (policy object with reset/infer, metadata dict)."""
     kind = policy_kind(policy)
+    if num_steps is not None and kind != "checkpoint":
+        raise ValueError(f"--num-steps sets a checkpoint's flow steps; '{policy}' is a {kind} policy "
+                         "(a server takes `futureduet serve --num-steps`)")
     if kind == "expert":
         from futureduet.sim.rollout import ExpertPolicy
 
@@ -124,7 +128,7 @@ def load_policy(policy: str, env=None, client: str = "exact"):
     from futureduet.policy import Policy  # lazy: the task side never needs the model stack
 
     torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
-    pol = Policy.from_pretrained(policy)
+    pol = Policy.from_pretrained(policy, num_steps=num_steps)
     return pol, dict(pol.metadata)
 
 
@@ -165,16 +169,16 @@ def _policy_identity(policy: str) -> tuple:
     return (policy,)
 
 
-def worker_policy(policy: str, client: str = "exact"):
+def worker_policy(policy: str, client: str = "exact", num_steps: int | None = None):
     """One connection / model per worker process, reused across that policy's episodes. With
     --workers 1 the episodes run in the calling process, which may evaluate several policies one
     after another (`futureduet study run`, training's periodic eval), so a policy with another
     identity replaces the cached one."""
-    ident = (*_policy_identity(policy), client)
+    ident = (*_policy_identity(policy), client, num_steps)
     cached = _CACHE.get("policy")
     if cached is None or cached[0] != ident:
         _CACHE.pop("policy", None)  # release the previous model / connection before loading
-        _CACHE["policy"] = (ident, *load_policy(policy, client=client))
+        _CACHE["policy"] = (ident, *load_policy(policy, client=client, num_steps=num_steps))
     return _CACHE["policy"][1], _CACHE["policy"][2]
 
 
@@ -191,7 +195,7 @@ def eval_job(cfg_dict: dict, task: str, seed: int, video: bool) -> dict:
         if policy_kind(cfg.policy) == "expert":
             policy, meta = load_policy("expert", env)
         else:
-            policy, meta = worker_policy(cfg.policy, cfg.client)
+            policy, meta = worker_policy(cfg.policy, cfg.client, cfg.num_steps)
         replan = replan_steps_from(meta, cfg.replan_steps)  # default: the checkpoint's metadata
         res = run_episode(env, ActionChunkBroker(policy, replan), seed, video=video)
     except Exception as e:  # noqa: BLE001 - one broken episode must not stop the run
@@ -275,11 +279,12 @@ def run_eval(cfg: EvalConfig) -> dict:
         raise ValueError("--client openpi drives a ws:// server; --policy is not a ws:// address")
     plan = seed_plan(cfg, suite, tasks)
     if kind != "expert":  # check the policy once here, before any worker starts
-        pol, meta = load_policy(cfg.policy, client=cfg.client)
+        pol, meta = load_policy(cfg.policy, client=cfg.client, num_steps=cfg.num_steps)
         check_policy_matches(meta, suite, cfg.image_size)
         del pol
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
+    check_resume_settings(out, cfg)
     jobs, results = [], []
     for t in tasks:
         for i, seed in enumerate(plan[t.name]):
@@ -320,6 +325,28 @@ def run_eval(cfg: EvalConfig) -> dict:
     return summary
 
 
+# What a finished episode depends on besides its task and seed: resuming a directory with any of
+# these changed would mix two evaluations in one table. Episodes and seeds may change (extend a run).
+RESUME_KEYS = ("policy", "suite", "setting", "image_size", "replan_steps", "num_steps", "client")
+
+
+def check_resume_settings(out: Path, cfg: EvalConfig) -> None:
+    """Record the settings on the first run of OUT; refuse a resume that changes one of them."""
+    path = out / "eval_settings.json"
+    now = {k: getattr(cfg, k) for k in RESUME_KEYS}
+    if path.is_file():
+        try:
+            before = json.loads(path.read_text())
+        except (OSError, ValueError) as e:
+            raise ValueError(f"{path} is unreadable ({e}); delete it to resume anyway") from None
+        changed = [f"{k}: {before.get(k)!r} -> {now[k]!r}" for k in RESUME_KEYS if k in before and before[k] != now[k]]
+        if changed:
+            raise ValueError(f"{out} holds episodes of another evaluation ({'; '.join(changed)}); "
+                             "use a new --out, or the same settings to resume")
+    else:
+        path.write_text(json.dumps(now, indent=1))
+
+
 def _report_one(row: dict, bar) -> dict:
     if row.get("error"):
         bar.write(f"[{row['task']} seed {row['seed']}] {row['error']}")
@@ -354,7 +381,7 @@ def summarize(cfg: EvalConfig, tasks, results: list[dict], plan: dict[str, list[
         "task_seeds": plan,
         "seeds_from": cfg.seeds_from,
         "episodes_per_task": counts[0] if len(counts) == 1 else counts,
-        "image_size": cfg.image_size, "replan_steps": cfg.replan_steps,
+        "image_size": cfg.image_size, "replan_steps": cfg.replan_steps, "num_steps": cfg.num_steps,
         "videos": sorted(r["video"] for r in results if r.get("video")),
     }
 
