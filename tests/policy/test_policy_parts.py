@@ -52,6 +52,24 @@ def test_broker_interval_longer_than_chunk_uses_whole_chunk():
         ActionChunkBroker(p, replan_steps=0)
 
 
+def test_broker_temporal_ensemble_averages_every_chunk_covering_the_step():
+    # chunk k (k-th query) holds 100k + 2i at step i of the chunk; re-plan every 2, chunks of 6
+    p = CountingPolicy()
+    broker = ActionChunkBroker(p, replan_steps=2, temporal_ensemble=0.0)  # equal weights
+    broker.reset()
+    got = [broker.step({})[0] for _ in range(5)]
+    assert got == [100, 102, (104 + 200) / 2, (106 + 202) / 2, (108 + 204 + 300) / 3]
+    assert p.infers == 3 and p.observes == 2
+    weighted = ActionChunkBroker(CountingPolicy(), replan_steps=2, temporal_ensemble=float(np.log(2)))
+    last = [weighted.step({})[0] for _ in range(5)][-1]  # weights 1, 1/2, 1/4, oldest plan first
+    np.testing.assert_allclose(last, (108 + 204 / 2 + 300 / 4) / 1.75, rtol=1e-6)
+    broker.reset()  # a new episode forgets the old plans
+    assert broker.step({})[0] == 400 and len(broker._plans) == 1
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(ValueError, match="temporal_ensemble"):
+            ActionChunkBroker(p, replan_steps=2, temporal_ensemble=bad)
+
+
 def test_preprocessing_range_layout_and_resize():
     rng = np.random.default_rng(0)
     img = rng.integers(0, 256, (48, 80, 3), dtype=np.uint8)

@@ -114,3 +114,6 @@ def test_num_steps_sets_the_checkpoints_flow_steps_and_only_theirs(tmp_path, cap
         load_policy("ws://127.0.0.1:9", num_steps=3)
     assert main(["sim", "--policy", str(ckpt), "--suite", "mw-quick", "--num-steps", "0", "--out", str(tmp_path / "e")]) == 2
     assert "--num-steps must be >= 1" in capsys.readouterr().err
+    assert main(["sim", "--policy", "expert", "--suite", "mw-quick", "--temporal-ensemble", "-1",
+                 "--out", str(tmp_path / "e")]) == 2
+    assert "--temporal-ensemble must be a finite number >= 0" in capsys.readouterr().err

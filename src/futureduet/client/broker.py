@@ -21,6 +21,11 @@ the broker's interval is the published `replan_steps` and `wrist.history_stride`
 (docs/deployment.md, "History contract"). `RemotePolicy` has no such switch: its `reset` makes the
 server session exact, so over a websocket keep `observe_between=True`.
 
+Temporal ensembling (ACT, Zhao et al. 2023), off by default: with `temporal_ensemble=m` the broker
+keeps every chunk that still covers the current step and executes their weighted mean, weight
+exp(-m * i) for the i-th oldest (m = 0.01 in ACT: the oldest plan counts most, so actions change
+smoothly). Re-planning still happens every `replan_steps`; `replan_steps=1` is ACT's setting.
+
 Works with an in-process `Policy` and with anything that has `infer(obs) -> {"actions": (H, A)}`,
 e.g. openpi-client's `WebsocketClientPolicy` wrapped in `futureduet.client.RemotePolicy`.
 """
@@ -58,9 +63,15 @@ class ActionChunkBroker:
         """A broker re-planning every `replan_steps` (default: the policy's metadata)."""
         return cls(policy, replan_steps_from(getattr(policy, "metadata", None), replan_steps), **kwargs)
 
-    def __init__(self, policy: ChunkPolicy, replan_steps: int, *, observe_between: bool = True):
+    def __init__(self, policy: ChunkPolicy, replan_steps: int, *, observe_between: bool = True,
+                 temporal_ensemble: float | None = None):
         if replan_steps < 1:
             raise ValueError(f"replan_steps must be >= 1, got {replan_steps}")
+        if temporal_ensemble is not None and not (np.isfinite(temporal_ensemble) and temporal_ensemble >= 0):
+            raise ValueError(f"temporal_ensemble must be a finite number >= 0 (ACT uses 0.01), got {temporal_ensemble!r}")
+        self.temporal_ensemble = None if temporal_ensemble is None else float(temporal_ensemble)
+        self._plans: list[tuple[int, np.ndarray]] = []  # (step it was planned at, chunk), ensembling only
+        self._t = 0
         self.policy = policy
         self.replan_steps = int(replan_steps)
         self.observe_between = observe_between and hasattr(policy, "observe")
@@ -74,6 +85,7 @@ class ActionChunkBroker:
         self._chunk = None
         self._index = 0
         self.num_plans = 0
+        self._plans, self._t = [], 0
         self.policy.reset()
         if not self.observe_between and hasattr(self.policy, "expect_query_only"):
             self.policy.expect_query_only()  # only planning frames will reach it
@@ -94,11 +106,21 @@ class ActionChunkBroker:
             self._chunk, self._index = actions, 0
             self.last_reply = reply
             self.num_plans += 1
+            if self.temporal_ensemble is not None:
+                self._plans.append((self._t, actions))
         elif self.observe_between:
             self.policy.observe(obs)
-        action = self._chunk[self._index]
+        action = self._chunk[self._index] if self.temporal_ensemble is None else self._ensembled()
         self._index += 1
+        self._t += 1
         return action
+
+    def _ensembled(self) -> np.ndarray:
+        """Weighted mean of every kept chunk's action for this step, oldest plan first."""
+        self._plans = [(t0, c) for t0, c in self._plans if self._t - t0 < len(c)]
+        acts = np.stack([c[self._t - t0] for t0, c in self._plans])
+        w = np.exp(-self.temporal_ensemble * np.arange(len(acts)))
+        return ((w[:, None] * acts).sum(0) / w.sum()).astype(np.float32)
 
     def remaining(self) -> np.ndarray:
         """Actions of the current chunk still to execute before the next re-plan."""

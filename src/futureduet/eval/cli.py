@@ -31,6 +31,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="actions executed per policy call (default: the policy's metadata)")
     s.add_argument("--num-steps", type=int, default=None,
                    help="flow (Euler) steps per action chunk, checkpoints only (default: the checkpoint's config)")
+    s.add_argument("--temporal-ensemble", type=float, default=None, metavar="M",
+                   help="execute the weighted mean of every chunk covering a step, weight exp(-M*i) for the "
+                        "i-th oldest (ACT; M=0.01 there, with --replan-steps 1); default off")
     s.add_argument("--videos", type=int, default=3, help="rollout videos (first episode of N tasks)")
     s.add_argument("--allow-demo-seeds", action="store_true")
     s.add_argument("--no-progress", action="store_true")
@@ -65,7 +68,7 @@ def main(argv: list[str]) -> int:
                          seed=EVAL_SEED_BASE if args.seed is None else args.seed, out=args.out,
                          workers=args.workers, image_size=args.image_size,
                          tasks=tuple(t for t in args.tasks.split(",") if t), replan_steps=args.replan_steps,
-                         num_steps=args.num_steps, videos=args.videos, allow_demo_seeds=args.allow_demo_seeds,
+                         num_steps=args.num_steps, temporal_ensemble=args.temporal_ensemble, videos=args.videos, allow_demo_seeds=args.allow_demo_seeds,
                          progress=not args.no_progress, seeds_from=args.seeds_from, client=args.client)
         summary = run_eval(cfg)
     except (UnknownNameError, ValueError, ConnectionError, FileNotFoundError) as e:

@@ -51,6 +51,7 @@ class EvalConfig:
     tasks: tuple[str, ...] = ()
     replan_steps: int | None = None  # None: the policy's own metadata["replan_steps"]
     num_steps: int | None = None  # flow (Euler) steps per chunk; None: the checkpoint's config
+    temporal_ensemble: float | None = None  # ACT's m: execute the weighted mean of overlapping chunks
     videos: int = 3
     allow_demo_seeds: bool = False
     progress: bool = True
@@ -197,7 +198,8 @@ def eval_job(cfg_dict: dict, task: str, seed: int, video: bool) -> dict:
         else:
             policy, meta = worker_policy(cfg.policy, cfg.client, cfg.num_steps)
         replan = replan_steps_from(meta, cfg.replan_steps)  # default: the checkpoint's metadata
-        res = run_episode(env, ActionChunkBroker(policy, replan), seed, video=video)
+        broker = ActionChunkBroker(policy, replan, temporal_ensemble=cfg.temporal_ensemble)
+        res = run_episode(env, broker, seed, video=video)
     except Exception as e:  # noqa: BLE001 - one broken episode must not stop the run
         return {"task": task, "seed": seed, "success": False, "length": 0, "seconds": 0.0,
                 "error": f"{type(e).__name__}: {e}"}
@@ -274,6 +276,9 @@ def run_eval(cfg: EvalConfig) -> dict:
     suite, tasks = resolve_run(cfg.suite, cfg.setting, cfg.tasks, cfg.episodes)
     if cfg.client not in ("exact", "openpi"):
         raise ValueError(f"--client '{cfg.client}': expected 'exact' or 'openpi'")
+    te = cfg.temporal_ensemble
+    if te is not None and not (np.isfinite(te) and te >= 0):
+        raise ValueError(f"--temporal-ensemble must be a finite number >= 0 (ACT uses 0.01), got {te}")
     kind = policy_kind(cfg.policy)
     if cfg.client == "openpi" and kind != "websocket":
         raise ValueError("--client openpi drives a ws:// server; --policy is not a ws:// address")
@@ -327,7 +332,7 @@ def run_eval(cfg: EvalConfig) -> dict:
 
 # What a finished episode depends on besides its task and seed: resuming a directory with any of
 # these changed would mix two evaluations in one table. Episodes and seeds may change (extend a run).
-RESUME_KEYS = ("policy", "suite", "setting", "image_size", "replan_steps", "num_steps", "client")
+RESUME_KEYS = ("policy", "suite", "setting", "image_size", "replan_steps", "num_steps", "temporal_ensemble", "client")
 
 
 def check_resume_settings(out: Path, cfg: EvalConfig) -> None:
@@ -382,6 +387,7 @@ def summarize(cfg: EvalConfig, tasks, results: list[dict], plan: dict[str, list[
         "seeds_from": cfg.seeds_from,
         "episodes_per_task": counts[0] if len(counts) == 1 else counts,
         "image_size": cfg.image_size, "replan_steps": cfg.replan_steps, "num_steps": cfg.num_steps,
+        "temporal_ensemble": cfg.temporal_ensemble,
         "videos": sorted(r["video"] for r in results if r.get("video")),
     }
 
