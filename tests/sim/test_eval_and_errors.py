@@ -117,3 +117,14 @@ def test_num_steps_sets_the_checkpoints_flow_steps_and_only_theirs(tmp_path, cap
     assert main(["sim", "--policy", "expert", "--suite", "mw-quick", "--temporal-ensemble", "-1",
                  "--out", str(tmp_path / "e")]) == 2
     assert "--temporal-ensemble must be a finite number >= 0" in capsys.readouterr().err
+    # the resume check knows a checkpoint directory however its path is spelt
+    import os
+
+    from futureduet.eval.sim_eval import EvalConfig, check_resume_settings
+
+    out = tmp_path / "r"
+    out.mkdir()
+    check_resume_settings(out, EvalConfig(policy=str(ckpt), suite="mw-quick"))
+    check_resume_settings(out, EvalConfig(policy=os.path.relpath(ckpt) + "/", suite="mw-quick"))
+    with pytest.raises(ValueError, match="num_steps: None -> 3"):
+        check_resume_settings(out, EvalConfig(policy=str(ckpt), suite="mw-quick", num_steps=3))

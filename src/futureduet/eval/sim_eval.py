@@ -339,6 +339,8 @@ def check_resume_settings(out: Path, cfg: EvalConfig) -> None:
     """Record the settings on the first run of OUT; refuse a resume that changes one of them."""
     path = out / "eval_settings.json"
     now = {k: getattr(cfg, k) for k in RESUME_KEYS}
+    if policy_kind(cfg.policy) == "checkpoint":  # the same directory however it is spelt
+        now["policy"] = str(Path(cfg.policy).resolve())
     if path.is_file():
         try:
             before = json.loads(path.read_text())
