@@ -39,12 +39,13 @@ def test_tiny_study_runs_end_to_end_and_resumes(quick_demos, tmp_path, capsys):
 
     data, _ = quick_demos
     out = tmp_path / "study"
-    args = ["study", "run", "wrist", "--out", str(out), "--data", str(data), "--tasks", "drawer-close",
+    args = ["study", "run", "wrist", "--out", str(out), "--data", str(data), "--setting", "clean", "--tasks", "drawer-close",
             "--arms", "main-only,separate", "--train-steps", "2", "--batch-size", "2", "--eval-episodes", "1",
             "--readout-queries", "2", "--no-progress"]
     # A cache build killed part-way (cache.json is written first, a shard is missing) is finished,
     # not taken for done (the runner used to skip any cache with a cache.json).
-    s = Study(StudyConfig(study="wrist", out=str(out), data=str(data), tasks=("drawer-close",), arms=("main-only",)))
+    s = Study(StudyConfig(study="wrist", out=str(out), data=str(data), setting="clean", tasks=("drawer-close",),
+                          arms=("main-only",)))
     arm = s.spec.arm("main-only")
     cache = s.cache_dir(arm)
     build_cache(s.arm_config(arm), data, cache, rank=0, world=1)
@@ -183,7 +184,7 @@ def test_study_resumes_after_the_study_process_is_killed(quick_demos, tmp_path):
 
     data, _ = quick_demos
     out = tmp_path / "study"
-    cmd = [sys.executable, "-m", "futureduet", "study", "run", "wrist", "--out", str(out), "--data", str(data),
+    cmd = [sys.executable, "-m", "futureduet", "study", "run", "wrist", "--out", str(out), "--data", str(data), "--setting", "clean",
            "--tasks", "drawer-close", "--arms", "main-only,separate", "--train-steps", "40", "--batch-size", "2",
            "--eval-episodes", "1", "--parallel", "2", "--progress-every", "0"]
     env = {**os.environ, "MUJOCO_GL": "egl"}
@@ -223,7 +224,7 @@ def test_study_resumes_after_the_study_process_is_killed(quick_demos, tmp_path):
 def test_a_failing_job_is_one_line_naming_its_log(quick_demos, tmp_path, capsys):
     data, _ = quick_demos
     out = tmp_path / "study"
-    args = ["study", "run", "wrist", "--out", str(out), "--data", str(data), "--tasks", "drawer-close",
+    args = ["study", "run", "wrist", "--out", str(out), "--data", str(data), "--setting", "clean", "--tasks", "drawer-close",
             "--arms", "main-only,separate", "--train-steps", "2", "--batch-size", "100000", "--eval-episodes", "1",
             "--no-progress"]
     assert cli(args) == 2
@@ -231,3 +232,14 @@ def test_a_failing_job_is_one_line_naming_its_log(quick_demos, tmp_path, capsys)
     assert "2 job(s) failed" in err and "re-run the same command to resume" in err
     log = out / "arms" / "main-only" / "seed_0" / "job.log"
     assert f"(log: {log})" in err and "cannot fill one batch" in log.read_text()
+
+
+def test_reused_data_of_another_setting_or_suite_is_refused(quick_demos, tmp_path):
+    """The mw10 screen of 2026-12-17 trained on clean demos and was scored on the randomized
+    setting (the study default) without a word; a reused dataset must match the study."""
+    data, _ = quick_demos  # mw-quick, clean
+    with pytest.raises(ValueError, match="holds setting 'clean' demos; this study runs setting 'randomized'"):
+        Study(StudyConfig(study="wrist", out=str(tmp_path), data=str(data)))
+    with pytest.raises(ValueError, match="holds suite 'mw-quick' demos"):
+        Study(StudyConfig(study="wrist", out=str(tmp_path), data=str(data), suite="mw10", setting="clean"))
+    Study(StudyConfig(study="wrist", out=str(tmp_path), data=str(data), setting="clean"))  # matches: fine

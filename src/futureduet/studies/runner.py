@@ -104,12 +104,34 @@ class Study:
             raise ValueError(f"--parallel must be >= 1 (got {cfg.parallel})")
         self.root = Path(cfg.out)
         self.data = Path(cfg.data) if cfg.data else self.root / "data"
+        if cfg.data:
+            self._check_data()
         self.teacher = Path(cfg.teacher) if cfg.teacher else self.root / "teacher"
         self.need_teacher = any(needs_teacher(a.config(self.preset)) for a in self.arms)
         self.cut: list[str] = []
         self.estimate_h: float | None = None
         if cfg.budget_hours is not None:
             self._fit_budget()
+
+    def _check_data(self) -> None:
+        """A reused `sim demos` dataset must be of this study's suite, setting and tasks: trained on
+        one setting and evaluated on another, every arm would be scored out of distribution
+        without anyone having asked for it."""
+        report = self.data / "demo_report.json"
+        if not report.is_file():
+            return  # not written by `sim demos` (e.g. converted data): nothing recorded to check
+        try:
+            rec = json.loads(report.read_text())
+        except (OSError, ValueError) as e:
+            raise ValueError(f"{report} is unreadable ({e})") from None
+        c = self.cfg
+        for key, want in (("suite", c.suite), ("setting", c.setting)):
+            if key in rec and rec[key] != want:
+                raise ValueError(f"--data {self.data} holds {key} '{rec[key]}' demos; this study runs {key} "
+                                 f"'{want}' (pass --{key} {rec[key]}, or let the study record its own demos)")
+        missing = [t for t in self.tasks if "tasks" in rec and t not in rec["tasks"]]
+        if missing:
+            raise ValueError(f"--data {self.data} has no demos of {missing}")
 
     # ------------------------------------------------------------------ plan
     def arm_config(self, arm: Arm):
