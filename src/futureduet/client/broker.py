@@ -57,6 +57,15 @@ def replan_steps_from(metadata: dict | None, override: int | None = None) -> int
     return int(value)
 
 
+def check_temporal_ensemble(m: float | None, name: str = "temporal_ensemble") -> float | None:
+    """ACT's weight exponent: None (off) or a finite number >= 0; a ValueError naming `name` else."""
+    if m is None:
+        return None
+    if not (np.isfinite(m) and m >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0 (ACT uses 0.01), got {m!r}")
+    return float(m)
+
+
 class ActionChunkBroker:
     @classmethod
     def for_policy(cls, policy: ChunkPolicy, replan_steps: int | None = None, **kwargs) -> ActionChunkBroker:
@@ -67,9 +76,7 @@ class ActionChunkBroker:
                  temporal_ensemble: float | None = None):
         if replan_steps < 1:
             raise ValueError(f"replan_steps must be >= 1, got {replan_steps}")
-        if temporal_ensemble is not None and not (np.isfinite(temporal_ensemble) and temporal_ensemble >= 0):
-            raise ValueError(f"temporal_ensemble must be a finite number >= 0 (ACT uses 0.01), got {temporal_ensemble!r}")
-        self.temporal_ensemble = None if temporal_ensemble is None else float(temporal_ensemble)
+        self.temporal_ensemble = check_temporal_ensemble(temporal_ensemble)
         self._plans: list[tuple[int, np.ndarray]] = []  # (step it was planned at, chunk), ensembling only
         self._t = 0
         self.policy = policy

@@ -32,6 +32,7 @@ from urllib.parse import urlparse
 import numpy as np
 
 from futureduet.client import ActionChunkBroker, replan_steps_from
+from futureduet.client.broker import check_temporal_ensemble
 from futureduet.eval.stats import rate_summary
 from futureduet.sim.suites import EVAL_SEED_BASE, SuiteSpec, get_suite, resolve_run
 
@@ -276,9 +277,7 @@ def run_eval(cfg: EvalConfig) -> dict:
     suite, tasks = resolve_run(cfg.suite, cfg.setting, cfg.tasks, cfg.episodes)
     if cfg.client not in ("exact", "openpi"):
         raise ValueError(f"--client '{cfg.client}': expected 'exact' or 'openpi'")
-    te = cfg.temporal_ensemble
-    if te is not None and not (np.isfinite(te) and te >= 0):
-        raise ValueError(f"--temporal-ensemble must be a finite number >= 0 (ACT uses 0.01), got {te}")
+    check_temporal_ensemble(cfg.temporal_ensemble, "--temporal-ensemble")  # before any worker starts
     kind = policy_kind(cfg.policy)
     if cfg.client == "openpi" and kind != "websocket":
         raise ValueError("--client openpi drives a ws:// server; --policy is not a ws:// address")
