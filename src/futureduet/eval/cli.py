@@ -59,9 +59,6 @@ def main(argv: list[str]) -> int:
         print("futureduet eval: error: --seeds-from takes the episodes and seeds from that file; "
               "drop --episodes / --seed", file=sys.stderr)
         return 2
-    if args.num_steps is not None and args.num_steps < 1:
-        print(f"futureduet eval: error: --num-steps must be >= 1 (got {args.num_steps})", file=sys.stderr)
-        return 2
     try:
         cfg = EvalConfig(policy=args.policy, suite=args.suite, setting=args.setting,
                          episodes=20 if args.episodes is None else args.episodes,

@@ -278,6 +278,8 @@ def run_eval(cfg: EvalConfig) -> dict:
     if cfg.client not in ("exact", "openpi"):
         raise ValueError(f"--client '{cfg.client}': expected 'exact' or 'openpi'")
     check_temporal_ensemble(cfg.temporal_ensemble, "--temporal-ensemble")  # before any worker starts
+    if cfg.num_steps is not None and cfg.num_steps < 1:  # Policy would read 0 as "the config's"
+        raise ValueError(f"--num-steps must be >= 1 (got {cfg.num_steps})")
     kind = policy_kind(cfg.policy)
     if cfg.client == "openpi" and kind != "websocket":
         raise ValueError("--client openpi drives a ws:// server; --policy is not a ws:// address")
