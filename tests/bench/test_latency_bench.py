@@ -2,10 +2,11 @@
 --dtype bfloat16 the fp32 deployed graph in the same rounds. Structure only: no timing is asserted."""
 
 import json
+import statistics
 
 import pytest
 
-from futureduet.bench.latency import main
+from futureduet.bench.latency import main, paired_ratio
 
 
 @pytest.mark.filterwarnings("ignore:Mismatch dtype between input and weight:UserWarning")
@@ -36,3 +37,28 @@ def test_heavy_encoder_preset_has_a_baseline(tmp_path):
                  "--no-probe"]) == 0
     r = json.loads(out.read_text())
     assert r["flops_per_call"] > 0
+
+
+def test_paired_ratio_cancels_load_that_drifts_between_rounds():
+    # Deployed is 1% slower than the baseline in every round; the load doubles half-way. A ratio of
+    # medians over an odd split of slow rounds is off; the per-round quotient is exact.
+    load = [1.0] * 11 + [2.0] * 10
+    base = [10.0 * x for x in load]
+    dep = [10.1 * x for x in load]
+    dep[3] = 10.1 * 2.0  # one deployed call caught by a load spike
+    assert statistics.median(dep) / statistics.median(base) > 2  # the ratio of medians is fooled
+    r = paired_ratio(dep, base)
+    assert r["median"] == pytest.approx(1.01) and r["rounds"] == 21
+    assert r["ci95"][0] <= 1.01 <= r["ci95"][1] and r["ci95"][1] < 1.02
+    with pytest.raises(ValueError, match="equal-length"):
+        paired_ratio([1.0, 2.0], [1.0])
+
+
+def test_latency_json_has_the_paired_ratio(tmp_path):
+    out = tmp_path / "lat.json"
+    assert main(["--config", "tiny", "--out", str(out), "--runs", "3", "--warmup", "0", "--steps", "1",
+                 "--no-probe"]) == 0
+    r = json.loads(out.read_text())
+    rp = r["ratio_paired"]
+    assert rp["rounds"] == 3 and rp["ci95"][0] <= rp["median"] <= rp["ci95"][1]
+    assert set(r["min_ms"]) == {"deployed", "baseline", "training_graph", "main_only"}

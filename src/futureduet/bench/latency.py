@@ -11,7 +11,13 @@ rounds so that drifting machine load affects all graphs alike. Also records para
 the model FLOPs of one deployed call, and on a CPU the machine's measured GEMM peaks
 (bench/peaks.py) with the MFU against them. With `--dtype bfloat16` the fp32 deployed graph is
 timed in the same rounds too (`deployed_fp32_ms`), so the bf16 gain is a ratio of one run; with
-`--compile` so is the deployed graph after `compile_sampling()` (`deployed_compiled_ms`, `compile_s`).
+`--compile` so are the deployed and baseline graphs after `compile_sampling()`
+(`deployed_compiled_ms`, `baseline_compiled_ms`, `compile_s`).
+
+The FutureDuet/baseline ratio is also given per round (`ratio_paired`): both graphs run back to
+back in every round, so a load change between rounds scales both alike and cancels in their
+quotient, where it does not cancel in a ratio of two medians. Its median and a bootstrap 95%
+interval over rounds say whether "<= 1.02" holds at the measured load, not only on a quiet machine.
 """
 
 from __future__ import annotations
@@ -51,6 +57,19 @@ def _graphs(preset: str) -> dict:
     }
 
 
+def paired_ratio(num: list[float], den: list[float], n_boot: int = 2000, seed: int = 0) -> dict:
+    """Median of the per-round quotients num[i] / den[i] and its bootstrap 95% interval (percentile,
+    resampling rounds; seeded so a JSON is reproducible from its timings)."""
+    if len(num) != len(den) or not num:
+        raise ValueError(f"paired_ratio needs two equal-length, non-empty series (got {len(num)} and {len(den)})")
+    q = torch.tensor(num, dtype=torch.float64) / torch.tensor(den, dtype=torch.float64)
+    g = torch.Generator().manual_seed(seed)
+    idx = torch.randint(len(q), (n_boot, len(q)), generator=g)
+    boot = q[idx].median(dim=1).values
+    lo, hi = torch.quantile(boot, torch.tensor([0.025, 0.975], dtype=torch.float64)).tolist()
+    return {"median": float(q.median()), "ci95": [lo, hi], "rounds": len(q)}
+
+
 def _to(model, obs, device, dtype):
     model = model.to(device=device, dtype=dtype)
     obs = {k: (v.to(device=device, dtype=dtype) if v.is_floating_point() else v.to(device)) for k, v in obs.items()}
@@ -82,6 +101,7 @@ def run(preset: str, runs: int, warmup: int, steps: int | None, device: str, dty
         graphs["deployed_fp32"] = (graphs["deployed"][0], copy.deepcopy(graphs["deployed"][1]))
     if compile_:
         graphs["deployed_compiled"] = (graphs["deployed"][0], copy.deepcopy(graphs["deployed"][1]))
+        graphs["baseline_compiled"] = (graphs["baseline"][0], copy.deepcopy(graphs["baseline"][1]))
     prepared = {}
     for name, (cfg, model) in graphs.items():
         dt = torch.float32 if name == "deployed_fp32" else dtype
@@ -90,13 +110,15 @@ def run(preset: str, runs: int, warmup: int, steps: int | None, device: str, dty
         prepared[name] = (model, obs, noise)
     extra = {}
     if compile_:
-        model, obs, noise = prepared["deployed_compiled"]
-        model.compile_sampling()
-        t0 = time.perf_counter()
-        got = model.sample_actions(obs, num_steps=steps, noise=noise)  # compiles
-        extra["compile_s"] = time.perf_counter() - t0
-        ref = prepared["deployed"][0].sample_actions(obs, num_steps=steps, noise=noise)
-        extra["compiled_max_abs_diff"] = float((got.float() - ref.float()).abs().max())
+        extra["compile_s"], extra["compiled_max_abs_diff"] = {}, {}
+        for name in ("deployed", "baseline"):
+            model, obs, noise = prepared[f"{name}_compiled"]
+            model.compile_sampling()
+            t0 = time.perf_counter()
+            got = model.sample_actions(obs, num_steps=steps, noise=noise)  # compiles
+            extra["compile_s"][name] = time.perf_counter() - t0
+            ref = prepared[name][0].sample_actions(obs, num_steps=steps, noise=noise)
+            extra["compiled_max_abs_diff"][name] = float((got.float() - ref.float()).abs().max())
     load_before = list(os.getloadavg())
     times = {name: [] for name in prepared}
     sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
@@ -124,8 +146,9 @@ def run(preset: str, runs: int, warmup: int, steps: int | None, device: str, dty
     if "deployed_fp32" in med:
         extra |= {"deployed_fp32_ms": med["deployed_fp32"], "speedup_vs_fp32": med["deployed_fp32"] / med["deployed"]}
     if "deployed_compiled" in med:
-        extra |= {"deployed_compiled_ms": med["deployed_compiled"],
-                  "speedup_compiled": med["deployed"] / med["deployed_compiled"]}
+        extra |= {"deployed_compiled_ms": med["deployed_compiled"], "baseline_compiled_ms": med["baseline_compiled"],
+                  "speedup_compiled": med["deployed"] / med["deployed_compiled"],
+                  "ratio_paired_compiled": paired_ratio(times["deployed_compiled"], times["baseline_compiled"])}
     return {
         "preset": preset,
         "device": device if device == "cpu" else torch.cuda.get_device_name(),
@@ -141,6 +164,8 @@ def run(preset: str, runs: int, warmup: int, steps: int | None, device: str, dty
         "main_only_ms": med["main_only"],
         "ratio_deployed_to_baseline": med["deployed"] / med["baseline"],
         "ratio_deployed_to_main_only": med["deployed"] / med["main_only"],
+        "ratio_paired": paired_ratio(times["deployed"], times["baseline"]),
+        "min_ms": {k: min(v) for k, v in times.items()},
         "p90_ms": {k: sorted(v)[int(0.9 * (len(v) - 1))] for k, v in times.items()},
         "params": {name: model.parameter_counts() for name, (model, _, _) in prepared.items()},
         **extra,
@@ -183,9 +208,11 @@ def main(argv: list[str]) -> int:
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))
+    rp = result["ratio_paired"]
     print(
         f"deployed {result['deployed_ms']:.2f} ms | baseline {result['baseline_ms']:.2f} ms | "
         f"training graph {result['training_graph_ms']:.2f} ms | main-only {result['main_only_ms']:.2f} ms | "
-        f"ratio deployed/baseline {result['ratio_deployed_to_baseline']:.3f} -> {out}"
+        f"ratio deployed/baseline {result['ratio_deployed_to_baseline']:.3f} "
+        f"(per round {rp['median']:.3f} [{rp['ci95'][0]:.3f}, {rp['ci95'][1]:.3f}] over {rp['rounds']}) -> {out}"
     )
     return 0
