@@ -49,6 +49,30 @@ def test_results_carry_interval_counts_and_seeds(tmp_path):
     md = (tmp_path / "a" / "results.md").read_text()
     assert f"{task['successes']}/2" in md and "95% CI" in md and "pooled" in md
     assert summary["episodes_per_task"] == 2
+    # Each episode file carries the task distance its success test thresholds (Meta-World obj_to_target):
+    # its last value and the closest the episode came.
+    ep = json.loads((tmp_path / "a" / "episodes" / "drawer-close" / "seed_1000100.json").read_text())
+    d = ep["progress"]
+    assert 0 <= d["min_obj_to_target"] <= d["obj_to_target"] < float("inf")
+    assert task["progress"]["obj_to_target"]["episodes"] == 2
+
+
+def test_progress_summary_reports_how_far_the_failed_episodes_ended():
+    from futureduet.eval.sim_eval import EvalConfig, markdown_table, progress_summary, summarize
+    from futureduet.sim.suites import get_suite
+
+    rows = [{"task": "push", "seed": s, "success": ok, "length": 10, "progress": {"obj_to_target": d}}
+            for s, ok, d in [(0, True, 0.01), (1, False, 0.08), (2, False, 0.20), (3, False, 0.12)]]
+    got = progress_summary(rows)["obj_to_target"]
+    assert got == {"median": 0.1, "episodes": 4, "median_failed": 0.12, "failed": 3}
+    assert progress_summary([{"task": "push", "seed": 0, "success": False}]) == {}  # an older episode file
+    cfg = EvalConfig(policy="expert", suite="mw-quick", episodes=4, out="x", tasks=("push", "drawer-close"))
+    suite = get_suite("mw-quick")
+    summary = summarize(cfg, [suite.task("push"), suite.task("drawer-close")], rows,
+                        plan={"push": [0, 1, 2, 3], "drawer-close": []})
+    md = markdown_table(summary)
+    assert "obj-to-target, failed episodes" in md and "| 0.120 (3) |" in md
+    assert "| drawer-close |" in md and md.split("| drawer-close |")[1].split("\n")[0].endswith("| - |")
 
 
 @pytest.mark.slow

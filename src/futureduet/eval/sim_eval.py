@@ -363,6 +363,19 @@ def _report_one(row: dict, bar) -> dict:
     return row
 
 
+def progress_summary(rows: list[dict]) -> dict:
+    """Per progress key (env.progress(), e.g. Meta-World's obj_to_target): the median over all
+    episodes and over the failed ones, with their counts; {} for episodes that recorded none."""
+    out = {}
+    keys = sorted({k for r in rows for k in r.get("progress", {})})
+    for k in keys:
+        every = [r["progress"][k] for r in rows if k in r.get("progress", {})]
+        failed = [r["progress"][k] for r in rows if k in r.get("progress", {}) and not r["success"]]
+        out[k] = {"median": round(float(np.median(every)), 5), "episodes": len(every),
+                  "median_failed": round(float(np.median(failed)), 5) if failed else None, "failed": len(failed)}
+    return out
+
+
 def summarize(cfg: EvalConfig, tasks, results: list[dict], plan: dict[str, list[int]] | None = None) -> dict:
     """Per-task success with its 95% Wilson interval and episode count; the mean over tasks (each
     task weighted equally) and the pooled rate over every episode with its interval."""
@@ -375,6 +388,7 @@ def summarize(cfg: EvalConfig, tasks, results: list[dict], plan: dict[str, list[
             **rate_summary(r["success"] for r in rows),
             "mean_length": round(float(np.mean([r["length"] for r in rows])), 1) if rows else 0.0,
             "errors": sum(1 for r in rows if r.get("error")),
+            "progress": progress_summary(rows),
         }
     pooled = rate_summary(r["success"] for t in tasks for r in results
                           if r["task"] == t.name and r["seed"] in set(plan[t.name]))
@@ -397,18 +411,28 @@ def summarize(cfg: EvalConfig, tasks, results: list[dict], plan: dict[str, list[
 
 def markdown_table(summary: dict) -> str:
     """Every row names its episode count; rates carry their 95% Wilson interval."""
+    # A near miss and a far one both score 0: where episodes recorded the task distance its success
+    # test thresholds, the median over the failed ones is a column (older episode files lack it).
+    dist = any("obj_to_target" in v.get("progress", {}) for v in summary["tasks"].values())
+    extra_head, extra_rule = (" final obj-to-target, failed episodes (median) |", "---:|") if dist else ("", "")
     lines = [f"### {summary['suite']} / {summary['setting']} — policy `{summary['policy']}`", "",
-             "| task | success | 95% CI (Wilson) | successes / episodes | mean length |",
-             "|---|---:|---:|---:|---:|"]
+             "| task | success | 95% CI (Wilson) | successes / episodes | mean length |" + extra_head,
+             "|---|---:|---:|---:|---:|" + extra_rule]
     for name, v in summary["tasks"].items():
         lo, hi = v["ci95"]
+        cell = ""
+        if dist:
+            d = v.get("progress", {}).get("obj_to_target")
+            cell = (f" {d['median_failed']:.3f} ({d['failed']}) |" if d and d["median_failed"] is not None
+                    else " - |")
         lines.append(f"| {name} | {v['success']:.2f} | [{lo:.2f}, {hi:.2f}] | {v['successes']}/{v['episodes']} "
-                     f"| {v['mean_length']:.0f} |")
+                     f"| {v['mean_length']:.0f} |" + cell)
     p = summary["pooled"]
     lo, hi = p["ci95"]
-    lines.append(f"| **mean over tasks** | **{summary['mean_success']:.2f}** | | | |")
+    pad = " |" if dist else ""
+    lines.append(f"| **mean over tasks** | **{summary['mean_success']:.2f}** | | | |" + pad)
     lines.append(f"| all episodes pooled | {p['success']:.2f} | [{lo:.2f}, {hi:.2f}] | "
-                 f"{p['successes']}/{p['episodes']} | |")
+                 f"{p['successes']}/{p['episodes']} | |" + pad)
     seeds = summary["seeds"]
     src = f", seeds from `{summary['seeds_from']}`" if summary.get("seeds_from") else ""
     lines += ["", f"Seeds {seeds[0]}-{seeds[1]}{src}; client `{summary.get('client', 'exact')}`."]

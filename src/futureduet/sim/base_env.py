@@ -68,6 +68,11 @@ class BenchEnv(abc.ABC):
     def state(self) -> np.ndarray:
         """float32 (state_dim,) proprioception."""
 
+    def progress(self) -> dict[str, float]:
+        """Task distances after the last step that success thresholds (a near miss and a far one
+        both score 0; these tell them apart in eval reports); {} where the simulator gives none."""
+        return {}
+
     @abc.abstractmethod
     def expert_action(self) -> np.ndarray:
         """float32 (action_dim,) from the scripted expert (uses privileged simulator state)."""

@@ -88,10 +88,18 @@ class MetaWorldEnv(BenchEnv):
     def _reset_sim(self, seed: int) -> None:
         self.env.seed(int(seed))
         self._last_obs, _ = self.env.reset()
+        self._last_info: dict | None = None
 
     def _step_sim(self, action: np.ndarray) -> bool:
         self._last_obs, _, _, _, info = self.env.step(action.astype(np.float32))
+        self._last_info = info
         return bool(info["success"])
+
+    def progress(self) -> dict[str, float]:
+        # Every v3 task reports `obj_to_target` (m, or the button/handle travel left): the quantity
+        # its success test thresholds.
+        info = getattr(self, "_last_info", None)
+        return {"obj_to_target": float(info["obj_to_target"])} if info and "obj_to_target" in info else {}
 
     def state(self) -> np.ndarray:
         return np.asarray(self._last_obs[:4], dtype=np.float32)

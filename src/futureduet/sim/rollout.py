@@ -68,10 +68,14 @@ class EpisodeResult:
     frames: dict[str, np.ndarray] = field(default_factory=dict)  # dataset keys -> (T, ...)
     oracle: dict[str, np.ndarray] = field(default_factory=dict)
     video: list[np.ndarray] = field(default_factory=list)  # side-by-side views, for eval videos
+    progress: dict[str, float] = field(default_factory=dict)  # env.progress(): final and min_ values
 
     def summary(self) -> dict:
-        return {"task": self.task, "seed": self.seed, "success": self.success, "length": self.length,
-                "seconds": round(self.seconds, 3)}
+        out = {"task": self.task, "seed": self.seed, "success": self.success, "length": self.length,
+               "seconds": round(self.seconds, 3)}
+        if self.progress:
+            out["progress"] = {k: round(v, 5) for k, v in self.progress.items()}
+        return out
 
 
 def side_by_side(obs: dict, keys: tuple[str, ...]) -> np.ndarray:
@@ -100,6 +104,7 @@ def run_episode(env: BenchEnv, policy: StepPolicy, seed: int, *, record: bool = 
     masks, links = [], []
     frames_video = [side_by_side(obs, img_keys)] if video else []
     success, extra = False, 0
+    progress: dict[str, float] = {}
     while not env.done_by_time:
         action = np.asarray(policy.step(obs), dtype=np.float32)
         if action.shape != (suite.action_dim,):
@@ -116,6 +121,9 @@ def run_episode(env: BenchEnv, policy: StepPolicy, seed: int, *, record: bool = 
         step = env.step(action)
         obs = step.obs
         success = success or step.success
+        for k, v in env.progress().items():  # the last value, and the closest the episode came
+            progress[k] = v
+            progress[f"min_{k}"] = min(v, progress.get(f"min_{k}", v))
         if record:
             buf["success"].append(success)
         if video:
@@ -124,7 +132,8 @@ def run_episode(env: BenchEnv, policy: StepPolicy, seed: int, *, record: bool = 
             if extra >= tail_steps:
                 break
             extra += 1
-    result = EpisodeResult(env.task.name, seed, success, env.steps, time.time() - t0, video=frames_video)
+    result = EpisodeResult(env.task.name, seed, success, env.steps, time.time() - t0, video=frames_video,
+                           progress=progress)
     if record:
         for k in (*img_keys, "observation/state"):
             result.frames[dataset_key(k)] = np.stack(buf[k])
