@@ -65,6 +65,10 @@ def test_diagnose_cli_compares_checkpoints_on_the_same_queries(quick_demos, tmp_
     assert rows["a"][0]["RR_G"] != rows["b"][0]["RR_G"]
     md = (out / "diagnostics.md").read_text()
     assert "| a |" in md and "Change against `a`" in md
+    assert res["reference"] == "a" and set(res["changes"]) == {"b"}
+    ch = res["changes"]["b"]["RR_G"]
+    want = sum(x["RR_G"] - y["RR_G"] for x, y in zip(rows["b"], rows["a"])) / 3
+    assert ch["n"] == 3 and math.isclose(ch["mean"], want) and ch["ci95"][0] <= ch["mean"] <= ch["ci95"][1]
     for name in ("metrics.png", "heatmaps.png"):
         assert (out / name).stat().st_size > 1000
 
@@ -84,3 +88,20 @@ def test_diagnose_errors_name_what_is_wrong(quick_demos, tmp_path, capsys):
     rc = cli(["diagnose", "readout", "--checkpoint", str(bimanual), "--data", str(bare), "--out",
               str(tmp_path / "o"), "--queries", "1", "--no-progress"])
     assert rc == 2 and "oracle/index.json not found" in capsys.readouterr().err
+
+
+def test_paired_change_sees_a_small_shift_that_the_query_spread_hides():
+    from futureduet.diagnostics.run import paired_change, summarize
+
+    rng = np.random.default_rng(0)
+    base = rng.uniform(0.5, 3.0, size=200)  # queries differ a lot; each checkpoint reads them alike
+    shift = 0.05 + rng.normal(0, 0.05, size=200)
+    ref = [{"RR_O": float(x)} for x in base]
+    new = [{"RR_O": float(x + d)} for x, d in zip(base, shift)]
+    new[7]["RR_O"] = float("nan")  # a query with no object tokens in one model: dropped from the pair
+    c = paired_change(new, ref, "RR_O")
+    assert c["n"] == 199 and c["separated"] and 0.03 < c["ci95"][0] < 0.05 < c["ci95"][1] < 0.07
+    # Two unpaired means with their standard errors would not separate the same shift.
+    a, b = summarize([r["RR_O"] for r in new]), summarize([r["RR_O"] for r in ref])
+    assert abs(a["mean"] - b["mean"]) < 1.96 * math.hypot(a["sem"], b["sem"])
+    assert paired_change([{"RR_O": float("nan")}], [{"RR_O": 1.0}], "RR_O")["n"] == 0

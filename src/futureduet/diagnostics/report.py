@@ -34,14 +34,19 @@ def markdown(results: dict) -> str:
     lines += ["", legend]
     if len(labels) > 1:
         ref = labels[0]
-        lines += ["", f"Change against `{ref}`:", "",
+        lines += ["", (f"Change against `{ref}`, paired over the matched queries: mean difference ± standard "
+                       "error [95% interval]; **bold** where the interval excludes 0:"), "",
                   "| checkpoint | " + " | ".join(f"Δ {v}" for v in METRIC_NAMES.values()) + " |",
                   "|" + "---|" * (1 + len(METRIC_NAMES))]
-        base = results["checkpoints"][ref]["summary"]["all"]
         for lab in labels[1:]:
-            s = results["checkpoints"][lab]["summary"]["all"]
-            cells = [f"{s[m]['mean'] - base[m]['mean']:+.2f}" if s[m]["n"] and base[m]["n"] else "n/a"
-                     for m in METRIC_NAMES]
+            cells = []
+            for m in METRIC_NAMES:
+                c = results.get("changes", {}).get(lab, {}).get(m)
+                if c is None or not c["n"]:
+                    cells.append("n/a")
+                    continue
+                text = f"{c['mean']:+.2f} ± {c['sem']:.2f} [{c['ci95'][0]:+.2f}, {c['ci95'][1]:+.2f}]"
+                cells.append(f"**{text}**" if c["separated"] else text)
             lines.append(f"| {lab} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

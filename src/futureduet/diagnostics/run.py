@@ -77,6 +77,22 @@ def diagnose_policy(policy, source: QuerySource, queries: list[Query], cfg: Diag
     return rows, maps
 
 
+def paired_change(rows: list[dict], ref_rows: list[dict], metric: str) -> dict:
+    """Change of `metric` against the reference over the matched queries where both are finite:
+    mean of the per-query differences, its standard error and a normal 95% interval. Pairing
+    removes the query-to-query spread that both checkpoints share (most of it: the same frames,
+    noise and background draws), so the interval is far narrower than one from two means."""
+    d = np.array([r[metric] - b[metric] for r, b in zip(rows, ref_rows, strict=True)
+                  if r.get(metric) is not None and b.get(metric) is not None
+                  and math.isfinite(r[metric]) and math.isfinite(b[metric])], dtype=np.float64)
+    if d.size == 0:
+        return {"mean": float("nan"), "sem": float("nan"), "ci95": [float("nan")] * 2, "n": 0, "separated": False}
+    sem = float(d.std(ddof=1) / math.sqrt(d.size)) if d.size > 1 else float("nan")
+    lo, hi = (float(d.mean() - 1.96 * sem), float(d.mean() + 1.96 * sem)) if d.size > 1 else (float("nan"),) * 2
+    return {"mean": float(d.mean()), "sem": sem, "ci95": [lo, hi], "n": int(d.size),
+            "separated": bool(d.size > 1 and (lo > 0 or hi < 0))}
+
+
 def aggregate(rows: list[dict]) -> dict:
     groups = {"all": rows, **{t: [r for r in rows if r["task"] == t] for t in sorted({r["task"] for r in rows})}}
     return {g: {m: summarize([r.get(m, float("nan")) for r in sub]) for m in METRICS} for g, sub in groups.items()}
@@ -113,6 +129,13 @@ def run_diagnostics(cfg: DiagnoseConfig) -> dict:
             "summary": aggregate(rows), "per_query": rows,
         }
         all_maps[label] = maps
+    ref = labels[0]
+    results["changes"] = {
+        lab: {m: paired_change(results["checkpoints"][lab]["per_query"], results["checkpoints"][ref]["per_query"], m)
+              for m in METRICS}
+        for lab in labels[1:]
+    }
+    results["reference"] = ref
     (out / "diagnostics.json").write_text(json.dumps(results, indent=2, allow_nan=True))
     from futureduet.diagnostics.report import write_report
 
