@@ -8,11 +8,15 @@ import numpy as np
 
 from futureduet.diagnostics.metric_names import METRIC_NAMES
 
+# OCE is a fraction of the grid diagonal (~0.1) whose changes are in the third decimal.
+_DECIMALS = {"OCE": 3}
 
-def _cell(s: dict) -> str:
+
+def _cell(s: dict, metric: str = "") -> str:
     if not s["n"]:
         return "n/a"
-    return f"{s['mean']:.2f} ± {s['sem']:.2f}"
+    d = _DECIMALS.get(metric, 2)
+    return f"{s['mean']:.{d}f} ± {s['sem']:.{d}f}"
 
 
 def markdown(results: dict) -> str:
@@ -23,7 +27,7 @@ def markdown(results: dict) -> str:
         r = results["checkpoints"][lab]
         s = r["summary"]["all"]
         lines.append(f"| {lab} | {r['wrist_pathway']} | {'+'.join(r['main_targets']) or '-'} | "
-                     + " | ".join(_cell(s[m]) for m in METRIC_NAMES) + " |")
+                     + " | ".join(_cell(s[m], m) for m in METRIC_NAMES) + " |")
     n = len(results["queries"])
     legend = (f"Mean ± standard error over {n} matched queries (the same frames, noise and "
               "background draws for every checkpoint). RR: attention on the region per token / on "
@@ -45,7 +49,8 @@ def markdown(results: dict) -> str:
                 if c is None or not c["n"]:
                     cells.append("n/a")
                     continue
-                text = f"{c['mean']:+.2f} ± {c['sem']:.2f} [{c['ci95'][0]:+.2f}, {c['ci95'][1]:+.2f}]"
+                d = _DECIMALS.get(m, 2)
+                text = f"{c['mean']:+.{d}f} ± {c['sem']:.{d}f} [{c['ci95'][0]:+.{d}f}, {c['ci95'][1]:+.{d}f}]"
                 cells.append(f"**{text}**" if c["separated"] else text)
             lines.append(f"| {lab} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
