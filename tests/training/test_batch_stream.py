@@ -33,3 +33,23 @@ def test_worker_stream_equals_in_process_stream_over_epochs_and_resume(tiny_data
         _same(ref.next(step), par.next(step))
     # the same worker processes served every epoch: the loader reset its iterator, did not re-fork
     assert par._it is first_iter
+
+
+def test_augment_wrist_changes_only_the_wrist_frames(tiny_dataset, tiny_cache):
+    plain = _stream(tiny_dataset, tiny_cache, 0)
+    aug = BatchStream(futureduet.get_config("tiny"), batch_size=2, seed=3, rank=0, world=1, data=str(tiny_dataset),
+                      cache=str(tiny_cache), num_workers=0, augment_wrist=True)
+    a, b = plain.next(0), aug.next(0)
+    assert a.keys() == b.keys()
+    assert not torch.equal(a["wrist_images"], b["wrist_images"])
+    assert b["wrist_images"].min() >= -1 and b["wrist_images"].max() <= 1
+    for k in a.keys() - {"wrist_images"}:
+        assert torch.equal(a[k], b[k]), k  # targets, actions, main-view latents: untouched
+
+
+def test_augment_wrist_needs_a_separate_wrist_pathway(tiny_dataset, tiny_cache):
+    import pytest
+
+    with pytest.raises(ValueError, match="no separate wrist pathway"):
+        BatchStream(futureduet.get_config("fastwam-tiny"), batch_size=2, seed=3, rank=0, world=1,
+                    data=str(tiny_dataset), cache=str(tiny_cache), num_workers=0, augment_wrist=True)

@@ -6,7 +6,7 @@ sees at training and at deployment go through the same resize.
 Augmentation: the paper's base (Fast-WAM, both its LIBERO and RoboTwin data configs) uses none;
 its train and val transforms are the same `ToTensor + Resize`. Main-view targets are cached, so
 main-view augmentation would also have to be cached; we follow the base and do not augment by
-default. `WristAugment` (off unless `augment=True` is passed to the dataloader) is an optional
+default. `WristAugment` (off unless `train --augment-wrist`, i.e. `augment=True` of the dataloader) is an optional
 random-shift crop + brightness jitter on the online wrist encoder's input only, documented in
 docs/data.md; it never touches cached targets.
 """

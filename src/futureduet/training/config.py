@@ -31,6 +31,9 @@ class TrainConfig:
     cache: str | None = None  # target cache built by `futureduet cache` for (model config, data)
     norm_stats: str | None = None  # default DATA/meta/norm_stats.json (`futureduet data stats`)
     fake_pool: int = 0  # fake batches only: cycle this many distinct batches (1 = overfit one); 0 = new each step
+    # Random shift + brightness/contrast jitter of the online wrist encoder's input frames
+    # (data/transforms.py WristAugment; cached targets untouched). Off: Fast-WAM augments nothing.
+    augment_wrist: bool = False
     # ---- how long ----
     steps: int = 1000  # optimiser steps; the schedule is laid out over this many
     stop_at: int | None = None  # end this invocation early at this step (then --resume), schedule unchanged

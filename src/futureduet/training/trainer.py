@@ -206,7 +206,8 @@ class Trainer:
         model.gradient_checkpointing = cfg.gradient_checkpointing
         self.stream = BatchStream(cfg.model, batch_size=cfg.batch_size, seed=cfg.seed, rank=self.rank,
                                   world=self.world, data=cfg.data, cache=cfg.cache, norm_stats=cfg.norm_stats,
-                                  num_workers=cfg.num_workers, fake_pool=cfg.fake_pool)
+                                  num_workers=cfg.num_workers, fake_pool=cfg.fake_pool,
+                                  augment_wrist=cfg.augment_wrist)
         stats = self.stream.norm_stats
         model.norm_stats = stats if stats is not None else identity_norm_stats(cfg.model)
         if model_state is not None:
