@@ -121,7 +121,8 @@ def run_episode(env: BenchEnv, policy: StepPolicy, seed: int, *, record: bool = 
         step = env.step(action)
         obs = step.obs
         success = success or step.success
-        for k, v in env.progress().items():  # the last value, and the closest the episode came
+        # The last value, and the closest the episode came (an env of another kind may have no progress()).
+        for k, v in (env.progress() if hasattr(env, "progress") else {}).items():
             progress[k] = v
             progress[f"min_{k}"] = min(v, progress.get(f"min_{k}", v))
         if record:
