@@ -84,11 +84,12 @@ class MetaWorldEnv(BenchEnv):
             if m.site(i).name not in keep:
                 m.site_rgba[i, 3] = 0.0
         self._last_obs: np.ndarray | None = None
+        self._last_info: dict | None = None  # the last step's info (None before the first step)
 
     def _reset_sim(self, seed: int) -> None:
         self.env.seed(int(seed))
         self._last_obs, _ = self.env.reset()
-        self._last_info: dict | None = None
+        self._last_info = None
 
     def _step_sim(self, action: np.ndarray) -> bool:
         self._last_obs, _, _, _, info = self.env.step(action.astype(np.float32))
@@ -98,7 +99,7 @@ class MetaWorldEnv(BenchEnv):
     def progress(self) -> dict[str, float]:
         # Every v3 task reports `obj_to_target` (m, or the button/handle travel left): the quantity
         # its success test thresholds.
-        info = getattr(self, "_last_info", None)
+        info = self._last_info
         return {"obj_to_target": float(info["obj_to_target"])} if info and "obj_to_target" in info else {}
 
     def state(self) -> np.ndarray:

@@ -105,6 +105,7 @@ def run_episode(env: BenchEnv, policy: StepPolicy, seed: int, *, record: bool = 
     frames_video = [side_by_side(obs, img_keys)] if video else []
     success, extra = False, 0
     progress: dict[str, float] = {}
+    env_progress = getattr(env, "progress", dict)  # an env of another kind may have no progress()
     while not env.done_by_time:
         action = np.asarray(policy.step(obs), dtype=np.float32)
         if action.shape != (suite.action_dim,):
@@ -121,8 +122,7 @@ def run_episode(env: BenchEnv, policy: StepPolicy, seed: int, *, record: bool = 
         step = env.step(action)
         obs = step.obs
         success = success or step.success
-        # The last value, and the closest the episode came (an env of another kind may have no progress()).
-        for k, v in (env.progress() if hasattr(env, "progress") else {}).items():
+        for k, v in env_progress().items():  # the last value, and the closest the episode came
             progress[k] = v
             progress[f"min_{k}"] = min(v, progress.get(f"min_{k}", v))
         if record:
