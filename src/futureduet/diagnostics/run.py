@@ -16,6 +16,7 @@ from futureduet.diagnostics.metric_names import METRIC_NAMES
 from futureduet.diagnostics.queries import Query, QuerySource, select_queries
 from futureduet.diagnostics.readout import main_view_attention, readout_metrics
 from futureduet.diagnostics.regions import TokenGrid, query_regions
+from futureduet.eval.stats import Z95
 
 METRICS = tuple(METRIC_NAMES)
 
@@ -82,15 +83,13 @@ def paired_change(rows: list[dict], ref_rows: list[dict], metric: str) -> dict:
     mean of the per-query differences, its standard error and a normal 95% interval. Pairing
     removes the query-to-query spread that both checkpoints share (most of it: the same frames,
     noise and background draws), so the interval is far narrower than one from two means."""
-    d = np.array([r[metric] - b[metric] for r, b in zip(rows, ref_rows, strict=True)
-                  if r.get(metric) is not None and b.get(metric) is not None
-                  and math.isfinite(r[metric]) and math.isfinite(b[metric])], dtype=np.float64)
-    if d.size == 0:
-        return {"mean": float("nan"), "sem": float("nan"), "ci95": [float("nan")] * 2, "n": 0, "separated": False}
-    sem = float(d.std(ddof=1) / math.sqrt(d.size)) if d.size > 1 else float("nan")
-    lo, hi = (float(d.mean() - 1.96 * sem), float(d.mean() + 1.96 * sem)) if d.size > 1 else (float("nan"),) * 2
-    return {"mean": float(d.mean()), "sem": sem, "ci95": [lo, hi], "n": int(d.size),
-            "separated": bool(d.size > 1 and (lo > 0 or hi < 0))}
+    nan = float("nan")
+    # A difference is non-finite where either side is; `summarize` drops those.
+    d = summarize([r.get(metric, nan) - b.get(metric, nan) for r, b in zip(rows, ref_rows, strict=True)])
+    if d["n"] < 2:  # one pair has no spread to give an interval
+        return {"mean": d["mean"], "sem": nan, "ci95": [nan, nan], "n": d["n"], "separated": False}
+    lo, hi = d["mean"] - Z95 * d["sem"], d["mean"] + Z95 * d["sem"]
+    return {"mean": d["mean"], "sem": d["sem"], "ci95": [lo, hi], "n": d["n"], "separated": lo > 0 or hi < 0}
 
 
 def aggregate(rows: list[dict]) -> dict:

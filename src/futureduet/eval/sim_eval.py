@@ -369,8 +369,9 @@ def progress_summary(rows: list[dict]) -> dict:
     out = {}
     keys = sorted({k for r in rows for k in r.get("progress", {})})
     for k in keys:
-        every = [r["progress"][k] for r in rows if k in r.get("progress", {})]
-        failed = [r["progress"][k] for r in rows if k in r.get("progress", {}) and not r["success"]]
+        have = [r for r in rows if k in r.get("progress", {})]
+        every = [r["progress"][k] for r in have]
+        failed = [r["progress"][k] for r in have if not r["success"]]
         out[k] = {"median": round(float(np.median(every)), 5), "episodes": len(every),
                   "median_failed": round(float(np.median(failed)), 5) if failed else None, "failed": len(failed)}
     return out
