@@ -53,3 +53,13 @@ def test_robosuite_episodes_depend_on_their_seed_only():
     finally:
         a.close()
         b.close()
+
+
+def test_building_a_robosuite_env_logs_no_warnings(capfd):
+    # robosuite warns about unused controller parts on every build (and about optional
+    # dependencies on import); a demo run builds hundreds of envs, so these must stay quiet.
+    suite = get_suite("bimanual")
+    env = make_env(suite, suite.task("two-arm-lift"), "clean", 32)
+    env.close()
+    err = capfd.readouterr().err
+    assert "[robosuite WARNING]" not in err, err[:500]

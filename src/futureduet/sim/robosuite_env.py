@@ -44,10 +44,18 @@ def _aim_camera(model, cam: int, pos, lookat, fovy: float) -> None:
     model.cam_pos[cam], model.cam_quat[cam], model.cam_fovy[cam] = pos, quat, fovy
 
 
+def _drop_below_error(record: logging.LogRecord) -> bool:
+    return record.levelno >= logging.ERROR
+
+
 def _quiet_robosuite() -> None:
-    # robosuite logs a warning per missing optional dependency on import; keep the CLI readable.
+    # robosuite logs warnings per missing optional dependency on import and per controller part
+    # on every build; keep the CLI readable. A filter, not a level: robosuite's DefaultLogger
+    # resets its logger to INFO when it is imported, which would undo a level set before.
     for name in ("robosuite", "robosuite_logs"):
-        logging.getLogger(name).setLevel(logging.ERROR)
+        logger = logging.getLogger(name)
+        if _drop_below_error not in logger.filters:
+            logger.addFilter(_drop_below_error)
 
 
 class RobosuiteEnv(BenchEnv):
