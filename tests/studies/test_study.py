@@ -137,7 +137,8 @@ def _fake_result(tmp_path):
 
 
 def test_study_report_regenerates_the_table_from_study_json(tmp_path, capsys):
-    from futureduet.studies.report import markdown, wilson
+    from futureduet.eval.stats import wilson_interval
+    from futureduet.studies.report import markdown
 
     result = _fake_result(tmp_path)
     (tmp_path / "study.json").write_text(json.dumps(result))
@@ -146,7 +147,7 @@ def test_study_report_regenerates_the_table_from_study_json(tmp_path, capsys):
     text = out.read_text()
     assert text == markdown(json.loads(json.dumps(result))) and text in capsys.readouterr().out
     assert "| `separate` | 87.5 ± 17.7 | 0.0 ± 0.0 | **43.8 ± 8.8** |" in text
-    lo, hi = wilson(0.4375, 16)  # 2 seeds x 2 tasks x 4 episodes
+    lo, hi = wilson_interval(7, 16)  # 0.4375 of 2 seeds x 2 tasks x 4 episodes
     assert f"{100 * lo:.0f}-{100 * hi:.0f} (n=16)" in text
     assert cli(["study", "report", str(tmp_path / "nope.json")]) == 2
     assert "no study.json there" in capsys.readouterr().err

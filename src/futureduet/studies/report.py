@@ -4,18 +4,10 @@ pooled episodes: it covers evaluation noise, not seed-to-seed variance, which th
 
 from __future__ import annotations
 
-import math
 import statistics
 from pathlib import Path
 
-
-def wilson(p: float, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% score interval of a success rate p measured on n episodes."""
-    if n <= 0:
-        return (0.0, 1.0)
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
+from futureduet.eval.stats import wilson_interval
 
 
 def _ms(values: list[float]) -> dict:
@@ -31,10 +23,13 @@ def summarize_runs(runs: list[dict], arms: list[str], tasks: list[str], episodes
         rs = [r for r in runs if r["arm"] == arm]
         if not rs:
             continue
-        n = sum(len(r["tasks"]) * r.get("episodes_per_task", episodes_per_task or 0) for r in rs)
+        per_run = [len(r["tasks"]) * r.get("episodes_per_task", episodes_per_task or 0) for r in rs]
+        n = sum(per_run)
+        # Pooled successes: each run's mean success times its episodes (whole counts by design).
+        k = round(sum(r["mean_success"] * m for r, m in zip(rs, per_run)))
         overall = _ms([r["mean_success"] for r in rs])
         out[arm] = {
-            "overall": overall, "episodes": n, "ci95": list(wilson(overall["mean"], n)) if n else None,
+            "overall": overall, "episodes": n, "ci95": list(wilson_interval(k, n)) if n else None,
             "tasks": {t: _ms([r["tasks"][t] for r in rs if t in r["tasks"]]) for t in tasks},
             "infer_ms": statistics.median(r["infer_ms"] for r in rs),
             "deployed_params": rs[0]["deployed_params"],
