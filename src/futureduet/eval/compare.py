@@ -36,13 +36,20 @@ class CompareError(ValueError):
     """The evaluations cannot be compared (missing, different episodes, bad --model)."""
 
 
-def _load(pattern: str) -> list[tuple[str, dict]]:
+def load_results(pattern: str) -> list[tuple[str, dict]]:
+    """(directory, results) of every `eval sim` output that `pattern` matches, sorted by path."""
     dirs = sorted(glob.glob(pattern))
     out = []
     for d in dirs:
         f = Path(d) / "results.json" if Path(d).is_dir() else Path(d)
         if f.is_file():
-            out.append((str(f.parent), json.loads(f.read_text())))
+            try:
+                r = json.loads(f.read_text())
+            except json.JSONDecodeError as e:
+                raise CompareError(f"{f} is not valid JSON ({e})") from None
+            if not isinstance(r, dict) or not {"suite", "setting", "tasks", "mean_success"} <= set(r):
+                raise CompareError(f"{f} is not an `eval sim` results.json (needs suite, setting, tasks, mean_success)")
+            out.append((str(f.parent), r))
     if not out:
         raise CompareError(f"'{pattern}' matches no eval sim output (a directory holding results.json)")
     return out
@@ -64,7 +71,7 @@ def newcombe_diff(k1: int, n1: int, k2: int, n2: int) -> tuple[float, float, flo
 def compare(models: list[tuple[str, str]]) -> dict:
     if len(models) < 1:
         raise CompareError("give at least one --model NAME=GLOB")
-    loaded = {name: _load(pattern) for name, pattern in models}
+    loaded = {name: load_results(pattern) for name, pattern in models}
     keys = {_episodes_key(r) for runs in loaded.values() for _, r in runs}
     if len(keys) != 1:
         raise CompareError("the evaluations ran different suites, settings, tasks or seeds; re-run them with "
