@@ -26,7 +26,7 @@ from futureduet.data.errors import DataError
 from futureduet.data.lerobot_dataset import LeRobotDataset
 from futureduet.data.loader import EpochSampler, worker_init
 from futureduet.data.normalization import Normalizer
-from futureduet.data.transforms import WristAugment, to_model_images
+from futureduet.data.transforms import MainViewShift, WristAugment, to_model_images
 from futureduet.data.windows import WindowSpec, sample_index
 from futureduet.targets.build import needed_targets
 from futureduet.targets.cache_reader import open_cache
@@ -34,7 +34,8 @@ from futureduet.targets.cache_reader import open_cache
 
 class WindowDataset(torch.utils.data.Dataset):
     def __init__(self, cfg, data_dir, cache_dir, *, normalizer: Normalizer | str | Path | None = None,
-                 augment: bool = False, seed: int = 0, check_cache: bool = True, frame_cache: int | None = None):
+                 augment: bool = False, augment_main: bool = False, seed: int = 0, check_cache: bool = True,
+                 frame_cache: int | None = None):
         self.cfg = cfg.validate()
         self.ds = LeRobotDataset(data_dir, frame_cache=16 if frame_cache is None else frame_cache)
         self.ds.require([cfg.state_key, cfg.action_key, cfg.main_camera_key] + self._wrist_keys())
@@ -53,6 +54,7 @@ class WindowDataset(torch.utils.data.Dataset):
             if key not in self.norm or self.norm.dim(key) != dim:
                 raise DataError(f"normalisation stats lack a {dim}-D '{key}' entry (have {self.norm!r})")
         self.augment = WristAugment() if augment else None
+        self.main_shift = MainViewShift(self.cfg) if augment_main else None
         self.seed = seed
         self._tables: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()
 
@@ -104,6 +106,12 @@ class WindowDataset(torch.utils.data.Dataset):
         emb, mask = self.cache.text[self.ds.task(ep)]
         out["text_embeds"], out["text_mask"] = emb, mask
         out["video_latents"] = self.cache.rows("video_latents", ep, [t])[0].float()
+        shifts = None
+        if self.main_shift is not None:
+            # Its own stream (the trailing 1), so switching the wrist augmentation on or off
+            # does not change the main view's draws.
+            shifts = self.main_shift.draw(torch.Generator().manual_seed(hash((self.seed, epoch, index, 1)) & 0x7FFFFFFF))
+            out["video_latents"] = self.main_shift.latents(out["video_latents"], shifts)
         out["video_frame_mask"] = torch.from_numpy(spec.latent_valid(t, L))
         if c.separate_wrist:
             hist = spec.wrist_history_indices(t)
@@ -131,9 +139,13 @@ class WindowDataset(torch.utils.data.Dataset):
                 out["aux_offsets"] = torch.from_numpy(off)
             if "masks" in self.targets:
                 out["aux_masks"] = self.cache.rows("masks", ep, fi).float()
+                if shifts is not None:
+                    out["aux_masks"] = self.main_shift.maps(out["aux_masks"], shifts[0])
                 out["aux_mask_valid"] = self.cache.rows("mask_valid", ep, fi) & fv[:, None]
             if "skeletons" in self.targets:
                 out["aux_skeletons"] = self.cache.rows("skeletons", ep, fi).float() / 255.0
+                if shifts is not None:
+                    out["aux_skeletons"] = self.main_shift.maps(out["aux_skeletons"], shifts[0])
                 out["aux_skeleton_valid"] = self.cache.rows("skeleton_valid", ep, fi) & fv
         return out
 

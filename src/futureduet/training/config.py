@@ -34,6 +34,9 @@ class TrainConfig:
     # Random shift + brightness/contrast jitter of the online wrist encoder's input frames
     # (data/transforms.py WristAugment; cached targets untouched). Off: Fast-WAM augments nothing.
     augment_wrist: bool = False
+    # Random shift (up to 4 px) of the main view, applied to its cached pixel-codec latents and to
+    # the mask / skeleton targets alike (data/transforms.py MainViewShift; pixel codec only).
+    augment_main: bool = False
     # ---- how long ----
     steps: int = 1000  # optimiser steps; the schedule is laid out over this many
     stop_at: int | None = None  # end this invocation early at this step (then --resume), schedule unchanged

@@ -39,7 +39,8 @@ class BatchStream:
 
     def __init__(self, cfg, *, batch_size: int, seed: int, rank: int, world: int,
                  data: str | None = None, cache: str | None = None, norm_stats: str | None = None,
-                 num_workers: int = 2, fake_pool: int = 0, augment_wrist: bool = False):
+                 num_workers: int = 2, fake_pool: int = 0, augment_wrist: bool = False,
+                 augment_main: bool = False):
         self.cfg, self.batch_size, self.seed, self.rank, self.world = cfg, batch_size, seed, rank, world
         self.epoch, self.batch = 0, 0
         self.fake_pool = fake_pool
@@ -62,7 +63,8 @@ class BatchStream:
         if augment_wrist and not cfg.separate_wrist:
             raise ValueError(f"--augment-wrist: model '{cfg.name}' has no separate wrist pathway (wrist.pathway "
                              f"'{cfg.wrist.pathway}'), so there are no wrist encoder frames to augment")
-        self.dataset = WindowDataset(cfg, data, cache, normalizer=ns, seed=seed, augment=augment_wrist)
+        self.dataset = WindowDataset(cfg, data, cache, normalizer=ns, seed=seed, augment=augment_wrist,
+                                     augment_main=augment_main)
         import json
 
         self.norm_stats = json.loads(ns.read_text())

@@ -207,7 +207,7 @@ class Trainer:
         self.stream = BatchStream(cfg.model, batch_size=cfg.batch_size, seed=cfg.seed, rank=self.rank,
                                   world=self.world, data=cfg.data, cache=cfg.cache, norm_stats=cfg.norm_stats,
                                   num_workers=cfg.num_workers, fake_pool=cfg.fake_pool,
-                                  augment_wrist=cfg.augment_wrist)
+                                  augment_wrist=cfg.augment_wrist, augment_main=cfg.augment_main)
         stats = self.stream.norm_stats
         model.norm_stats = stats if stats is not None else identity_norm_stats(cfg.model)
         if model_state is not None:
