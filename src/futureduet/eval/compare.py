@@ -182,17 +182,23 @@ def add_parser(sub) -> None:
     s.add_argument("--out", required=True, help="output directory (compare.json, compare.md, compare.png)")
 
 
+def write_outputs(out: str | Path, stem: str, result: dict, to_markdown, to_plot) -> None:
+    """OUT/STEM.json, OUT/STEM.md and OUT/STEM.png of one result; the table also to stdout."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{stem}.json").write_text(json.dumps(result, indent=2))
+    text = to_markdown(result)
+    (out / f"{stem}.md").write_text(text)
+    to_plot(result, out / f"{stem}.png")
+    print(text)
+    print(f"wrote {out}/{stem}.json, {stem}.md, {stem}.png")
+
+
 def run(args) -> int:
     try:
         c = compare(args.model)
     except CompareError as e:
         print(f"futureduet eval compare: error: {e}", file=sys.stderr)
         return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "compare.json").write_text(json.dumps(c, indent=2))
-    (out / "compare.md").write_text(markdown(c))
-    plot(c, out / "compare.png")
-    print(markdown(c))
-    print(f"wrote {out}/compare.json, compare.md, compare.png")
+    write_outputs(args.out, "compare", c, markdown, plot)
     return 0

@@ -17,12 +17,11 @@ each training seed as a dot, thin lines per task, the target as a dashed line).
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 from pathlib import Path
 
-from futureduet.eval.compare import CompareError, load_results
+from futureduet.eval.compare import CompareError, load_results, write_outputs
 from futureduet.eval.stats import wilson_interval
 
 
@@ -138,11 +137,5 @@ def run(args) -> int:
     except CompareError as e:
         print(f"futureduet eval curve: error: {e}", file=sys.stderr)
         return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "curve.json").write_text(json.dumps(c, indent=2))
-    (out / "curve.md").write_text(markdown(c))
-    plot(c, out / "curve.png")
-    print(markdown(c))
-    print(f"wrote {out}/curve.json, curve.md, curve.png")
+    write_outputs(args.out, "curve", c, markdown, plot)
     return 0
