@@ -59,6 +59,27 @@ def _episodes_key(r: dict) -> tuple:
     return (r["suite"], r["setting"], tuple((t, tuple(s)) for t, s in sorted(r["task_seeds"].items())))
 
 
+def pool_runs(runs: list[tuple[str, dict]], tasks) -> dict:
+    """One model's training seeds pooled: per task and overall the pooled rate with its Wilson
+    interval, and the mean ± sd over seeds (the spread Wilson does not see)."""
+    row: dict[str, dict] = {}
+    for t in tasks:
+        k = sum(r["tasks"][t]["successes"] for _, r in runs)
+        n = sum(r["tasks"][t]["episodes"] for _, r in runs)
+        per_seed = [r["tasks"][t]["success"] for _, r in runs]
+        lo, hi = wilson_interval(k, n)
+        row[t] = {"success": k / n, "successes": k, "episodes": n, "ci95": [lo, hi],
+                  "seed_mean": statistics.fmean(per_seed),
+                  "seed_sd": statistics.stdev(per_seed) if len(per_seed) > 1 else None}
+    means = [r["mean_success"] for _, r in runs]
+    k = sum(v["successes"] for v in row.values())
+    n = sum(v["episodes"] for v in row.values())
+    return {"runs": [d for d, _ in runs], "tasks": row,
+            "mean_success": statistics.fmean(v["success"] for v in row.values()),
+            "seed_means": means, "seed_sd": statistics.stdev(means) if len(means) > 1 else None,
+            "pooled": {"successes": k, "episodes": n, "ci95": list(wilson_interval(k, n))}}
+
+
 def newcombe_diff(k1: int, n1: int, k2: int, n2: int) -> tuple[float, float, float]:
     """(p1 - p2, low, high): Newcombe's hybrid score interval for a difference of proportions."""
     p1, p2 = k1 / n1, k2 / n2
@@ -78,24 +99,7 @@ def compare(models: list[tuple[str, str]]) -> dict:
                            "`eval sim --seeds-from ONE/results.json` so every model meets the same episodes")
     suite, setting, task_seeds = next(iter(keys))
     tasks = [t for t, _ in task_seeds]
-    table: dict[str, dict] = {}
-    for name, runs in loaded.items():
-        row: dict[str, dict] = {}
-        for t in tasks:
-            k = sum(r["tasks"][t]["successes"] for _, r in runs)
-            n = sum(r["tasks"][t]["episodes"] for _, r in runs)
-            per_seed = [r["tasks"][t]["success"] for _, r in runs]
-            lo, hi = wilson_interval(k, n)
-            row[t] = {"success": k / n, "successes": k, "episodes": n, "ci95": [lo, hi],
-                      "seed_mean": statistics.fmean(per_seed),
-                      "seed_sd": statistics.stdev(per_seed) if len(per_seed) > 1 else None}
-        means = [r["mean_success"] for _, r in runs]
-        k = sum(v["successes"] for v in row.values())
-        n = sum(v["episodes"] for v in row.values())
-        table[name] = {"runs": [d for d, _ in runs], "tasks": row,
-                       "mean_success": statistics.fmean(v["success"] for v in row.values()),
-                       "seed_means": means, "seed_sd": statistics.stdev(means) if len(means) > 1 else None,
-                       "pooled": {"successes": k, "episodes": n, "ci95": list(wilson_interval(k, n))}}
+    table = {name: pool_runs(runs, tasks) for name, runs in loaded.items()}
     first = models[0][0]
     diffs = {}
     for name in list(table)[1:]:

@@ -17,12 +17,10 @@ each training seed as a dot, thin lines per task, the target as a dashed line).
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 from pathlib import Path
 
-from futureduet.eval.compare import CompareError, load_results, write_outputs
-from futureduet.eval.stats import wilson_interval
+from futureduet.eval.compare import CompareError, load_results, pool_runs, write_outputs
 
 
 def curve(points: list[tuple[float, str]], x_label: str = "budget", target: float | None = None) -> dict:
@@ -35,22 +33,7 @@ def curve(points: list[tuple[float, str]], x_label: str = "budget", target: floa
     if len(kinds) != 1:
         raise CompareError("the evaluations ran different suites, settings or tasks; a curve needs one of each")
     suite, setting, tasks = next(iter(kinds))
-    rows = []
-    for x in sorted(loaded):
-        runs = loaded[x]
-        per_task = {}
-        for t in tasks:
-            k = sum(r["tasks"][t]["successes"] for _, r in runs)
-            n = sum(r["tasks"][t]["episodes"] for _, r in runs)
-            per_task[t] = {"success": k / n, "successes": k, "episodes": n, "ci95": list(wilson_interval(k, n))}
-        k = sum(v["successes"] for v in per_task.values())
-        n = sum(v["episodes"] for v in per_task.values())
-        means = [r["mean_success"] for _, r in runs]
-        rows.append({"x": x, "runs": [d for d, _ in runs], "seed_means": means,
-                     "seed_sd": statistics.stdev(means) if len(means) > 1 else None,
-                     "mean_success": statistics.fmean(v["success"] for v in per_task.values()),
-                     "pooled": {"successes": k, "episodes": n, "ci95": list(wilson_interval(k, n))},
-                     "tasks": per_task})
+    rows = [{"x": x, **pool_runs(loaded[x], tasks)} for x in sorted(loaded)]
     return {"suite": suite, "setting": setting, "tasks": list(tasks), "x_label": x_label, "target": target,
             "points": rows}
 
