@@ -27,6 +27,7 @@ from pathlib import Path
 from futureduet.configs import FutureDuetConfig
 from futureduet.eval.sim_eval import EvalConfig
 from futureduet.sim.demos import DemoConfig
+from futureduet.targets.teacher_settings import PretrainSettings
 from futureduet.training.config import TrainConfig
 
 # Fields that change how fast or how loudly a stage runs, not what it writes.
@@ -52,18 +53,11 @@ class StatsConfig:
     skip_bad: bool = False
 
 
-@dataclass(frozen=True)
-class TeacherConfig:
+@dataclass(frozen=True, kw_only=True)
+class TeacherConfig(PretrainSettings):
     model: FutureDuetConfig
     data: tuple[str, ...]
     out: str
-    steps: int = 300
-    batch_size: int = 8
-    lr: float = 1e-3
-    ema: float = 0.99
-    mask_ratio: float = 0.5
-    seed: int = 0
-    max_episodes: int | None = None
 
 
 @dataclass(frozen=True)
@@ -177,8 +171,7 @@ def teacher(cfg: TeacherConfig) -> dict[str, Path]:
     """Pretrain the embedded V-JEPA-style wrist teacher."""
     from futureduet.targets.teacher_pretrain import pretrain_teacher
 
-    pretrain_teacher(cfg.model, list(cfg.data), cfg.out, steps=cfg.steps, batch_size=cfg.batch_size, lr=cfg.lr,
-                     ema=cfg.ema, mask_ratio=cfg.mask_ratio, seed=cfg.seed, max_episodes=cfg.max_episodes)
+    pretrain_teacher(cfg.model, list(cfg.data), cfg.out, cfg)
     return {"teacher": Path(cfg.out)}
 
 

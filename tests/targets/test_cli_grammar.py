@@ -102,6 +102,21 @@ def test_teacher_and_repeated_data(tmp_path):
     assert b.model.wrist.teacher.pretrained_path == "TD"
 
 
+def test_teacher_pretrain_without_data_says_so(tmp_path, capsys):
+    assert teacher_cli.main(["pretrain", "--out", str(tmp_path / "T")]) == 2
+    assert "--data is required" in capsys.readouterr().err
+    assert not (tmp_path / "T").exists()
+
+
+def test_teacher_settings_reach_the_pipeline_and_the_cli():
+    from futureduet import pipeline as pl
+
+    a = parse_command(teacher_cli.PretrainArgs, ["--data", "D", "--out", "T", "--steps", "7", "--mask-ratio", "0.3"],
+                      prog="t")
+    cfg = pl.TeacherConfig(model=a.model, data=("D",), out="T", steps=7, mask_ratio=0.3)
+    assert (a.steps, a.mask_ratio, a.lr) == (cfg.steps, cfg.mask_ratio, cfg.lr) == (7, 0.3, 1e-3)
+
+
 def test_config_file_and_bad_names(tmp_path, capsys):
     cfg = load_config("tiny")
     (tmp_path / "config.json").write_text(json.dumps(cfg.to_dict()))

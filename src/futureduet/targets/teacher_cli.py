@@ -19,23 +19,17 @@ from tyro.conf import UseAppendAction
 from futureduet.configs import ConfigError, FutureDuetConfig
 from futureduet.configs.overrides import parse_command
 from futureduet.data.errors import DataError
+from futureduet.targets.teacher_settings import PretrainSettings
 
 
-@dataclass(frozen=True)
-class PretrainArgs:
+@dataclass(frozen=True, kw_only=True)
+class PretrainArgs(PretrainSettings):
     """Pretrain the embedded V-JEPA-style wrist teacher on the wrist cameras of LeRobot datasets."""
 
     data: UseAppendAction[tuple[str, ...]]  # LeRobot dataset(s) with the wrist camera(s); repeat --data
     out: str
     model: FutureDuetConfig
     config: str = "tiny"
-    steps: int = 300
-    batch_size: int = 8
-    lr: float = 1e-3
-    ema: float = 0.99
-    mask_ratio: float = 0.5
-    seed: int = 0
-    max_episodes: int | None = None  # per dataset
 
 
 def main(argv: list[str]) -> int:
@@ -49,12 +43,13 @@ def main(argv: list[str]) -> int:
         a = parse_command(PretrainArgs, argv[1:], prog="futureduet teacher pretrain", description=PretrainArgs.__doc__)
         from futureduet.targets.teacher_pretrain import pretrain_teacher
 
+        if not a.data:
+            raise ConfigError("--data is required: a LeRobot dataset with the config's wrist camera(s); repeat it for more")
         cfg = a.model
         if cfg.wrist.teacher.kind != "tiny_vjepa2":
             raise ConfigError(f"teacher pretrain trains the embedded 'tiny_vjepa2' teacher; config '{cfg.name}' uses "
                               f"'{cfg.wrist.teacher.kind}' (paper teachers are loaded from their released weights)")
-        info = pretrain_teacher(cfg, list(a.data), a.out, steps=a.steps, batch_size=a.batch_size, lr=a.lr, ema=a.ema,
-                                mask_ratio=a.mask_ratio, seed=a.seed, max_episodes=a.max_episodes)
+        info = pretrain_teacher(cfg, list(a.data), a.out, a)
     except (ConfigError, DataError, FileNotFoundError, ValueError) as e:
         print(f"futureduet teacher pretrain: error: {e}", file=sys.stderr)
         return 2

@@ -34,6 +34,7 @@ import torch.nn.functional as F
 
 from futureduet.data.lerobot_dataset import LeRobotDataset
 from futureduet.data.transforms import to_model_images
+from futureduet.targets.teacher_settings import PretrainSettings
 
 _MEAN = torch.tensor((0.485, 0.456, 0.406)).view(1, 1, 3, 1, 1)
 _STD = torch.tensor((0.229, 0.224, 0.225)).view(1, 1, 3, 1, 1)
@@ -121,13 +122,15 @@ def jepa_loss(model, target, x: torch.Tensor, ctx: torch.Tensor, tgt: torch.Tens
     return F.l1_loss(pred, y)
 
 
-def pretrain_teacher(cfg, data_dirs, out, *, steps: int = 300, batch_size: int = 8, lr: float = 1e-3,
-                     weight_decay: float = 0.04, ema: float = 0.99, mask_ratio: float = 0.5, seed: int = 0,
-                     max_episodes: int | None = None, log=print) -> dict:
+def pretrain_teacher(cfg, data_dirs, out, settings: PretrainSettings | None = None, *,
+                     weight_decay: float = 0.04, log=print) -> dict:
     from transformers import VJEPA2Model
 
     from futureduet.models.teacher import tiny_vjepa2_config
 
+    settings = settings or PretrainSettings()
+    steps, batch_size, lr, ema = settings.steps, settings.batch_size, settings.lr, settings.ema
+    mask_ratio, seed, max_episodes = settings.mask_ratio, settings.seed, settings.max_episodes
     tcfg = cfg.wrist.teacher
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
