@@ -114,11 +114,21 @@ def test_budget_cuts_episodes_then_seeds_then_arms_and_says_so():
 def test_budget_dry_run_prints_what_it_cut(tmp_path, capsys):
     args = ["study", "run", "wrist", "--suite", "mw10", "--seeds", "0,1,2", "--eval-episodes", "20", "--out",
             str(tmp_path), "--dry-run", "--train-steps", "600"]
-    assert cli(args + ["--budget-hours", "1"]) == 0
+    assert cli(args) == 0
+    full = json.loads(capsys.readouterr().out)["estimate_hours"]
+    budget = round(full / 5, 2)  # 18 jobs on 2 lanes: a fifth fits only the first seed
+    assert cli(args + ["--budget-hours", str(budget)]) == 0
     cap = capsys.readouterr()
     plan = json.loads(cap.out)
-    assert "--budget-hours 1: cut" in cap.err and plan["budget"]["cut"] != ["nothing"]
-    assert plan["estimate_hours"] <= 1 and plan["seeds"] == [0] and len(plan["arms"]) < 6
+    assert f"--budget-hours {budget:g}: cut" in cap.err and plan["budget"]["cut"] != ["nothing"]
+    assert plan["estimate_hours"] <= budget and plan["seeds"] == [0]
+    # Below the smallest all-arms plan (1 seed, 5 episodes) arms go.
+    smallest = [*args[:args.index("--seeds")], "--seeds", "0", "--eval-episodes", "5", *args[args.index("--out"):]]
+    assert cli(smallest) == 0
+    tight = json.loads(capsys.readouterr().out)["estimate_hours"] - 0.02
+    assert cli(args + ["--budget-hours", f"{tight:.2f}"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert plan["estimate_hours"] <= tight and len(plan["arms"]) < 6
     assert cli(args + ["--budget-hours", "100"]) == 0
     assert json.loads(capsys.readouterr().out)["budget"]["cut"] == ["nothing"]
 

@@ -91,6 +91,18 @@ _MW = {
                            ("body", "box"), max_steps=300),
     "coffee-push": _mw("coffee-push", "push the mug under the coffee machine", "obj",
                        ("site", "mug_goal")),
+    # mw-wrist: parts small or hidden in the 64x64 main view (pick-out-of-hole's peg ~9 px, door-unlock's
+    # lock ~17 px, button-press-wall's button behind its wall). Goal sites of door-unlock and faucet-open
+    # are hidden bookkeeping markers, so those two have no target mask.
+    "button-press-wall": _mw("button-press-wall", "push the button behind the wall", "button"),
+    "door-unlock": _mw("door-unlock", "turn the lock of the door to unlock it", "lock_link"),
+    "peg-unplug-side": _mw("peg-unplug-side", "pull the plug out of the socket", "plug1", ("site", "goal")),
+    "faucet-open": _mw("faucet-open", "turn the faucet handle to open it", "faucet_link2"),
+    "lever-pull": _mw("lever-pull", "pull the lever up", "lever_link1", ("site", "goal")),
+    "pick-out-of-hole": _mw("pick-out-of-hole", "pick the peg out of the hole and lift it to the goal", "obj",
+                            ("site", "goal")),
+    "handle-pull-side": _mw("handle-pull-side", "pull the handle up from the side", "handle_link"),
+    "coffee-button": _mw("coffee-button", "press the button on the coffee machine", "cmbutton"),
 }
 
 _MW_COMMON = {"simulator": "metaworld", "fps": 80, "action_dim": 4, "state_dim": 4,
@@ -109,6 +121,14 @@ SUITES: dict[str, SuiteSpec] = {
             "button-press-topdown", "button-press", "drawer-open", "drawer-close", "door-open",
             "handle-press", "window-open", "pick-place", "peg-insert-side", "coffee-push")),
         description="10 Meta-World tasks, several needing precise terminal interaction",
+        **_MW_COMMON,
+    ),
+    "mw-wrist": SuiteSpec(
+        name="mw-wrist",
+        tasks=tuple(_MW[n] for n in (
+            "drawer-open", "button-press-wall", "door-unlock", "peg-unplug-side", "faucet-open", "lever-pull",
+            "pick-out-of-hole", "handle-pull-side", "coffee-button")),
+        description="Meta-World tasks whose part is small or hidden in the main view (the wrist-study screen)",
         **_MW_COMMON,
     ),
 }

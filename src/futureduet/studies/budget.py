@@ -1,9 +1,9 @@
 """What a study costs, and `--budget-hours H`: fit arms x seeds x evaluation episodes into H hours.
 
 The cost model is per unit of work (seconds per training step at batch 8, per evaluation episode,
-per demo episode, ...). Its defaults are the `make demo` stage times measured on a 2-core CPU
-shared with other jobs (README, "What to expect"); once a study has finished trainings, the
-medians of its own measured rates replace them (`measured_costs`). Work already done costs
+per demo episode, ...). Its defaults are the rates of a two-arm study measured on the 2-core CPU
+(`Costs`); once a study has finished trainings, the medians of its own measured rates replace them
+(`measured_costs`). Work already done costs
 nothing, so re-planning a half-finished study plans only what is left.
 
 Wall time with P arms at once: shared stages (demos, teacher) + ceil(jobs / P) x one job
@@ -33,15 +33,16 @@ MIN_ARMS = 2
 
 @dataclass(frozen=True)
 class Costs:
-    """Seconds per unit of work on one core (defaults: `make demo` on a shared 2-core CPU)."""
+    """Seconds per unit of work on one core. Defaults: the mw10 randomized wrist screen (2026-12-17,
+    commit 1c4b60c; two jobs at once on the 2-core CPU, one thread each; docs/results.md)."""
 
-    train_s_per_step: float = 16.3 * 60 / 600  # batch 8; scales linearly with the batch size
-    eval_s_per_episode: float = 1.8 * 60 / 20
-    cache_s_per_demo: float = 0.5 * 60 / 40
-    demo_s_per_episode: float = 2.0 * 60 / 40
-    teacher_s_per_step: float = 0.5 * 60 / 100
+    train_s_per_step: float = 0.44  # batch 8, separate-latent (main-only 0.38); linear in the batch size
+    eval_s_per_episode: float = 4.5
+    cache_s_per_demo: float = 0.36  # with teacher latents (0.13 without)
+    demo_s_per_episode: float = 1.0  # 100 episodes in 99 s with 2 sim workers
+    teacher_s_per_step: float = 0.18  # 100 steps in 18 s, loading included
     per_job_s: float = 20.0  # process start, model export, deployed-cost measurement
-    source: str = "defaults: `make demo` stage times (README)"
+    source: str = "defaults: the mw10 randomized screen's rates (2026-12-17)"
 
 
 def measured_costs(root: Path, base: Costs | None = None) -> Costs:
