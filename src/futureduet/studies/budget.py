@@ -3,8 +3,8 @@
 The cost model is per unit of work (seconds per training step at batch 8, per evaluation episode,
 per demo episode, ...). Its defaults are the rates of a two-arm study measured on the 2-core CPU
 (`Costs`); once a study has finished trainings, the medians of its own measured rates replace them
-(`measured_costs`). Work already done costs
-nothing, so re-planning a half-finished study plans only what is left.
+(`measured_costs`). Work already done costs nothing, so re-planning a half-finished study plans
+only what is left.
 
 Wall time with P arms at once: shared stages (demos, teacher) + ceil(jobs / P) x one job
 (cache + training + evaluation), a conservative reading (jobs of one study have equal budgets).
