@@ -128,3 +128,26 @@ def test_num_steps_sets_the_checkpoints_flow_steps_and_only_theirs(tmp_path, cap
     check_resume_settings(out, EvalConfig(policy=os.path.relpath(ckpt) + "/", suite="mw-quick"))
     with pytest.raises(ValueError, match="num_steps: None -> 3"):
         check_resume_settings(out, EvalConfig(policy=str(ckpt), suite="mw-quick", num_steps=3))
+
+
+def test_compile_reaches_the_worker_policy_and_only_checkpoints_take_it(tmp_path, capsys):
+    # `eval sim --compile`: each worker's policy compiles its Euler step (lazily, on the first
+    # infer; tests/policy/test_policy_infer.py checks the numbers), results.json says so, and a
+    # policy that is not a checkpoint is refused before anything runs.
+    from futureduet.eval.cli import main
+    from futureduet.eval.sim_eval import EvalConfig, load_policy, summarize, worker_policy
+    from futureduet.policy.testing import make_tiny_checkpoint
+
+    ckpt = str(make_tiny_checkpoint(tmp_path / "c", "tiny"))
+    eager, me = worker_policy(ckpt)
+    compiled, mc = worker_policy(ckpt, compile=True)
+    assert compiled is not eager  # the switch is part of the cached policy's identity
+    assert mc["compiled_sampling"] is True and me["compiled_sampling"] is False
+    with pytest.raises(ValueError, match="serve --compile"):
+        load_policy("ws://127.0.0.1:9", compile=True)
+    out = tmp_path / "e"
+    assert main(["sim", "--policy", "expert", "--suite", "mw-quick", "--compile", "--out", str(out)]) == 2
+    assert "--compile compiles a checkpoint's sampling" in capsys.readouterr().err
+    assert not out.exists()  # refused before anything was written
+    suite = get_suite("mw-quick")
+    assert summarize(EvalConfig(policy=ckpt, suite="mw-quick", compile=True), suite.tasks, [])["compiled_sampling"] is True

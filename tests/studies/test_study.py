@@ -131,6 +131,8 @@ def test_budget_dry_run_prints_what_it_cut(tmp_path, capsys):
     assert plan["estimate_hours"] <= tight and len(plan["arms"]) < 6
     assert cli(args + ["--budget-hours", "100"]) == 0
     assert json.loads(capsys.readouterr().out)["budget"]["cut"] == ["nothing"]
+    assert cli(args + ["--compile-eval"]) == 0  # the switch reaches the plan (and each job's EvalConfig)
+    assert json.loads(capsys.readouterr().out)["compile_eval"] is True
 
 
 def _fake_result(tmp_path):

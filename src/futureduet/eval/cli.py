@@ -35,6 +35,9 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--temporal-ensemble", type=float, default=None, metavar="M",
                    help="execute the weighted mean of every chunk covering a step, weight exp(-M*i) for the "
                         "i-th oldest (ACT; M=0.01 there, with --replan-steps 1); default off")
+    s.add_argument("--compile", action="store_true",
+                   help="checkpoints only: compile the sampling step with inductor in each worker (pays "
+                        "~10-60 s once per worker, then ~20%% cheaper inference; docs/performance.md)")
     s.add_argument("--videos", type=int, default=3, help="rollout videos (first episode of N tasks)")
     s.add_argument("--allow-demo-seeds", action="store_true")
     s.add_argument("--no-progress", action="store_true")
@@ -68,7 +71,8 @@ def main(argv: list[str]) -> int:
                          workers=args.workers, image_size=args.image_size,
                          tasks=tuple(t for t in args.tasks.split(",") if t), replan_steps=args.replan_steps,
                          num_steps=args.num_steps, temporal_ensemble=args.temporal_ensemble, videos=args.videos, allow_demo_seeds=args.allow_demo_seeds,
-                         progress=not args.no_progress, seeds_from=args.seeds_from, client=args.client)
+                         progress=not args.no_progress, seeds_from=args.seeds_from, client=args.client,
+                         compile=args.compile)
         summary = run_eval(cfg)
     except (UnknownNameError, ValueError, ConnectionError, FileNotFoundError) as e:
         print(f"futureduet eval: error: {e}", file=sys.stderr)

@@ -62,6 +62,10 @@ class EvalConfig:
     # every executed frame sent as observe_only) or "openpi" (openpi-client's WebsocketClientPolicy
     # as openpi's examples use it: one query per replan_steps actions, no extensions).
     client: str = "exact"
+    # Checkpoints only: compile each worker's Euler step with inductor (`Policy(compile=True)`).
+    # Each worker process pays the compile once (~10-60 s on 2 cores), then an episode's inference
+    # is ~20% cheaper (docs/performance.md); outputs agree with eager within ~5e-7, not bit for bit.
+    compile: bool = False
 
 
 # ---- policies -------------------------------------------------------------------------------------
@@ -112,12 +116,20 @@ class _PlainClient:
         return self._client.infer(obs)
 
 
-def load_policy(policy: str, env=None, client: str = "exact", num_steps: int | None = None):
+def check_compile(compile: bool, kind: str, policy: str) -> None:
+    if compile and kind != "checkpoint":
+        raise ValueError(f"--compile compiles a checkpoint's sampling; '{policy}' is a {kind} policy "
+                         "(a server takes `futureduet serve --compile`)")
+
+
+def load_policy(policy: str, env=None, client: str = "exact", num_steps: int | None = None,
+                compile: bool = False):
     """Returns (policy object with reset/infer, metadata dict)."""
     kind = policy_kind(policy)
     if num_steps is not None and kind != "checkpoint":
         raise ValueError(f"--num-steps sets a checkpoint's flow steps; '{policy}' is a {kind} policy "
                          "(a server takes `futureduet serve --num-steps`)")
+    check_compile(compile, kind, policy)
     if kind == "expert":
         from futureduet.sim.rollout import ExpertPolicy
 
@@ -130,7 +142,7 @@ def load_policy(policy: str, env=None, client: str = "exact", num_steps: int | N
     from futureduet.policy import Policy  # lazy: the task side never needs the model stack
 
     torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
-    pol = Policy.from_pretrained(policy, num_steps=num_steps)
+    pol = Policy.from_pretrained(policy, num_steps=num_steps, compile=compile)
     return pol, dict(pol.metadata)
 
 
@@ -171,16 +183,16 @@ def _policy_identity(policy: str) -> tuple:
     return (policy,)
 
 
-def worker_policy(policy: str, client: str = "exact", num_steps: int | None = None):
+def worker_policy(policy: str, client: str = "exact", num_steps: int | None = None, compile: bool = False):
     """One connection / model per worker process, reused across that policy's episodes. With
     --workers 1 the episodes run in the calling process, which may evaluate several policies one
     after another (`futureduet study run`, training's periodic eval), so a policy with another
     identity replaces the cached one."""
-    ident = (*_policy_identity(policy), client, num_steps)
+    ident = (*_policy_identity(policy), client, num_steps, compile)
     cached = _CACHE.get("policy")
     if cached is None or cached[0] != ident:
         _CACHE.pop("policy", None)  # release the previous model / connection before loading
-        _CACHE["policy"] = (ident, *load_policy(policy, client=client, num_steps=num_steps))
+        _CACHE["policy"] = (ident, *load_policy(policy, client=client, num_steps=num_steps, compile=compile))
     return _CACHE["policy"][1], _CACHE["policy"][2]
 
 
@@ -197,7 +209,7 @@ def eval_job(cfg_dict: dict, task: str, seed: int, video: bool) -> dict:
         if policy_kind(cfg.policy) == "expert":
             policy, meta = load_policy("expert", env)
         else:
-            policy, meta = worker_policy(cfg.policy, cfg.client, cfg.num_steps)
+            policy, meta = worker_policy(cfg.policy, cfg.client, cfg.num_steps, cfg.compile)
         replan = replan_steps_from(meta, cfg.replan_steps)  # default: the checkpoint's metadata
         broker = ActionChunkBroker(policy, replan, temporal_ensemble=cfg.temporal_ensemble)
         res = run_episode(env, broker, seed, video=video)
@@ -284,7 +296,8 @@ def run_eval(cfg: EvalConfig) -> dict:
     if cfg.client == "openpi" and kind != "websocket":
         raise ValueError("--client openpi drives a ws:// server; --policy is not a ws:// address")
     plan = seed_plan(cfg, suite, tasks)
-    if kind != "expert":  # check the policy once here, before any worker starts
+    check_compile(cfg.compile, kind, cfg.policy)
+    if kind != "expert":  # check the policy once here (eager: compiling is lazy), before any worker starts
         pol, meta = load_policy(cfg.policy, client=cfg.client, num_steps=cfg.num_steps)
         check_policy_matches(meta, suite, cfg.image_size)
         del pol
@@ -405,7 +418,7 @@ def summarize(cfg: EvalConfig, tasks, results: list[dict], plan: dict[str, list[
         "seeds_from": cfg.seeds_from,
         "episodes_per_task": counts[0] if len(counts) == 1 else counts,
         "image_size": cfg.image_size, "replan_steps": cfg.replan_steps, "num_steps": cfg.num_steps,
-        "temporal_ensemble": cfg.temporal_ensemble,
+        "temporal_ensemble": cfg.temporal_ensemble, "compiled_sampling": cfg.compile,
         "videos": sorted(r["video"] for r in results if r.get("video")),
     }
 

@@ -34,6 +34,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes per task and seed")
     r.add_argument("--arms", default="", help="comma-separated subset of the study's arms")
     r.add_argument("--workers", type=int, default=1, help="sim worker processes per job")
+    r.add_argument("--compile-eval", action="store_true",
+                   help="evaluate with compiled sampling (`eval sim --compile`: ~20%% cheaper episodes after "
+                        "a ~10-60 s compile per job)")
     r.add_argument("--threads", type=int, default=1, help="torch threads per job")
     r.add_argument("--parallel", type=int, default=2,
                    help="jobs (arm, seed) at once, one process each (default 2: one per core of a 2-core CPU)")
@@ -100,7 +103,7 @@ def main(argv: list[str]) -> int:
                           episodes=a.episodes, data=a.data, teacher=a.teacher, teacher_steps=a.teacher_steps,
                           train_steps=a.train_steps, batch_size=a.batch_size,
                           seeds=tuple(int(s) for s in split(a.seeds)), eval_episodes=a.eval_episodes,
-                          arms=split(a.arms), workers=a.workers, threads=a.threads, parallel=a.parallel,
+                          arms=split(a.arms), workers=a.workers, compile_eval=a.compile_eval, threads=a.threads, parallel=a.parallel,
                           budget_hours=a.budget_hours, progress_every=a.progress_every,
                           readout_queries=a.readout_queries, progress=not a.no_progress,
                           dry_run=a.dry_run)

@@ -63,6 +63,7 @@ class StudyConfig:
     eval_episodes: int = 10
     arms: tuple[str, ...] = ()  # subset of the study's arms (default: all)
     workers: int = 1  # sim worker processes per job
+    compile_eval: bool = False  # evaluate with compiled sampling (`eval sim --compile`)
     threads: int = 1  # torch threads per job
     parallel: int = 2  # jobs (arm, seed) at once, one process each
     budget_hours: float | None = None  # fit arms x seeds x evaluation episodes into this wall time
@@ -188,7 +189,7 @@ class Study:
             "setting": c.setting, "tasks": self.tasks, "preset": self.preset,
             "arms": [{**asdict(a), "cache": self.cache_dir(a).name} for a in self.arms],
             "seeds": list(c.seeds), "train_steps": c.train_steps, "batch_size": c.batch_size,
-            "eval_episodes_per_task": c.eval_episodes,
+            "eval_episodes_per_task": c.eval_episodes, "compile_eval": c.compile_eval,
             "eval_seeds": [EVAL_SEED_BASE, EVAL_SEED_BASE + c.eval_episodes - 1],
             "trainings": len(self.arms) * len(c.seeds), "teacher": self.need_teacher, "parallel": c.parallel,
             "estimate_hours": round(budget.estimate_hours(self.work(), self.costs()), 2),
@@ -264,7 +265,8 @@ class Study:
             before = pl.run_id(d / "eval", "eval")
             ev = pl.evaluate(EvalConfig(policy=str(trained["deployed"]), suite=c.suite, setting=c.setting,
                                         episodes=c.eval_episodes, tasks=tuple(self.tasks), out=str(d / "eval"),
-                                        workers=c.workers, videos=1, progress=self._bars()))
+                                        workers=c.workers, videos=1, progress=self._bars(),
+                                        compile=c.compile_eval))
             res = json.loads(ev["results"].read_text())
             new = res.get("throughput", {}).get("new_episodes", 0)
             if pl.run_id(d / "eval", "eval") != before and new:
