@@ -51,3 +51,37 @@ def test_cli_writes_table_plot_and_json(tmp_path, capsys):
     assert "1/2" in (out / "compare.md").read_text()
     assert main(["compare", "--model", f"a={tmp_path / 'nothing*'}", "--out", str(out)]) == 2
     assert "matches no eval sim output" in capsys.readouterr().err
+
+
+def test_summary_reads_each_comparison_and_refuses_mixed_pairs(tmp_path, capsys):
+    # Two cells of the same pair: the summary repeats each compare.json's numbers, no recomputing.
+    for cell, (ka, kb) in {"one": (9, 1), "two": (5, 5)}.items():
+        _results(tmp_path / cell / "a", {"push": [True] * ka + [False] * (10 - ka)})
+        _results(tmp_path / cell / "b", {"push": [True] * kb + [False] * (10 - kb)})
+        assert main(["compare", "--model", f"a={tmp_path / cell / 'a'}", "--model", f"b={tmp_path / cell / 'b'}",
+                     "--out", str(tmp_path / cell / "cmp")]) == 0
+    out = tmp_path / "sum"
+    assert main(["summary", "--cell", f"one={tmp_path / 'one' / 'cmp'}",
+                 "--cell", f"two={tmp_path / 'two' / 'cmp' / 'compare.json'}", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    one = json.loads((tmp_path / "one" / "cmp" / "compare.json").read_text())["differences"]["a - b"]
+    assert s["pair"] == "a - b" and [r["cell"] for r in s["cells"]] == ["one", "two"]
+    assert s["cells"][0]["ci95"] == one["ci95"] and s["cells"][0]["separated"] and not s["cells"][1]["separated"]
+    md = (out / "summary.md").read_text()
+    assert "| two | 1 | 1 |" in md and "+0.000 [" in md and "above b in 1 of 2 cells" in md
+    assert (out / "summary.png").stat().st_size > 0
+    # A cell of another pair, a three-model comparison and a missing file are refused by name.
+    _results(tmp_path / "c", {"push": [True] * 3 + [False] * 7})
+    assert main(["compare", "--model", f"c={tmp_path / 'c'}", "--model", f"b={tmp_path / 'one' / 'b'}",
+                 "--out", str(tmp_path / "other")]) == 0
+    capsys.readouterr()
+    assert main(["summary", "--cell", f"one={tmp_path / 'one' / 'cmp'}", "--cell", f"x={tmp_path / 'other'}",
+                 "--out", str(out)]) == 2
+    assert "different model pairs (a - b, c - b)" in capsys.readouterr().err
+    assert main(["summary", "--cell", f"none={tmp_path / 'nowhere'}", "--out", str(out)]) == 2
+    assert "--cell none" in capsys.readouterr().err
+    assert main(["compare", "--model", f"a={tmp_path / 'one' / 'a'}", "--model", f"b={tmp_path / 'one' / 'b'}",
+                 "--model", f"c={tmp_path / 'c'}", "--out", str(tmp_path / "three")]) == 0
+    capsys.readouterr()
+    assert main(["summary", "--cell", f"three={tmp_path / 'three'}", "--out", str(out)]) == 2
+    assert "compares 3 models" in capsys.readouterr().err

@@ -1,6 +1,7 @@
 """`futureduet eval sim ...`: evaluate a policy on the embedded benchmark (eval/sim_eval.py);
 `futureduet eval compare ...`: models side by side from their results (eval/compare.py);
-`futureduet eval curve ...`: success against a budget (eval/curve.py)."""
+`futureduet eval curve ...`: success against a budget (eval/curve.py);
+`futureduet eval summary ...`: one pair of models over many comparisons (eval/summary.py)."""
 
 from __future__ import annotations
 
@@ -41,20 +42,21 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--videos", type=int, default=3, help="rollout videos (first episode of N tasks)")
     s.add_argument("--allow-demo-seeds", action="store_true")
     s.add_argument("--no-progress", action="store_true")
-    from futureduet.eval import compare, curve
+    from futureduet.eval import compare, curve, summary
 
     compare.add_parser(sub)
     curve.add_parser(sub)
+    summary.add_parser(sub)
     return p
 
 
 def main(argv: list[str]) -> int:
     p = _parser()
     args = p.parse_args(argv)
-    if args.command in ("compare", "curve"):
-        from futureduet.eval import compare, curve
+    if args.command in ("compare", "curve", "summary"):
+        from futureduet.eval import compare, curve, summary
 
-        return (compare if args.command == "compare" else curve).run(args)
+        return {"compare": compare, "curve": curve, "summary": summary}[args.command].run(args)
     if args.command != "sim":
         p.print_help(sys.stderr)
         return 2

@@ -1,0 +1,140 @@
+"""`futureduet eval summary`: one pair of models over many comparisons, as one table and one plot.
+
+    futureduet eval summary --cell "mw10 clean"=docs/results/mw10_clean \
+        --cell "mw10 randomized"=docs/results/mw10_randomized_3seeds --out SUMMARY
+
+Each `--cell LABEL=PATH` is one `eval compare` output (its directory or its compare.json), e.g.
+one suite and setting. Every cell must hold the same two models (the first `--model` of each
+comparison and the one it is compared against), so the table reads as "does model A beat model B,
+cell by cell". Nothing is recomputed: the rates, Wilson intervals and Newcombe differences are
+those of each compare.json, so a cell here always agrees with its own section.
+
+Writes SUMMARY/summary.json, SUMMARY/summary.md and SUMMARY/summary.png (a forest plot: each
+cell's difference with its 95% interval, the zero line, separated cells filled).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from futureduet.eval.compare import CompareError, write_outputs
+
+
+def _load(label: str, path: str) -> dict:
+    f = Path(path) / "compare.json" if Path(path).is_dir() else Path(path)
+    if not f.is_file():
+        raise CompareError(f"--cell {label}: {path} holds no compare.json (an `eval compare --out` directory)")
+    try:
+        c = json.loads(f.read_text())
+    except json.JSONDecodeError as e:
+        raise CompareError(f"--cell {label}: {f} is not valid JSON ({e})") from None
+    if not isinstance(c, dict) or not {"suite", "setting", "models", "differences"} <= set(c):
+        raise CompareError(f"--cell {label}: {f} is not an `eval compare` compare.json")
+    if len(c["differences"]) != 1:
+        raise CompareError(f"--cell {label}: {f} compares {len(c['models'])} models; a summary cell needs "
+                           "exactly two (re-run `eval compare` with the two models)")
+    return c
+
+
+def summarize(cells: list[tuple[str, str]]) -> dict:
+    if not cells:
+        raise CompareError("give at least one --cell LABEL=PATH")
+    if len({label for label, _ in cells}) != len(cells):
+        raise CompareError("two --cell arguments share one label")
+    loaded = [(label, _load(label, path)) for label, path in cells]
+    pairs = {next(iter(c["differences"])) for _, c in loaded}
+    if len(pairs) != 1:
+        raise CompareError(f"the cells compare different model pairs ({', '.join(sorted(pairs))}); "
+                           "name the models the same way in every `eval compare`")
+    pair = pairs.pop()
+    a, b = list(loaded[0][1]["models"])
+    rows = []
+    for label, c in loaded:
+        d = c["differences"][pair]
+        models = {}
+        for m in (a, b):
+            v = c["models"][m]
+            models[m] = {"mean_success": v["mean_success"], "seed_sd": v["seed_sd"],
+                         "seeds": len(v["seed_means"]), **v["pooled"]}
+        rows.append({"cell": label, "suite": c["suite"], "setting": c["setting"], "tasks": len(c["tasks"]),
+                     "models": models, "mean_diff": d["mean_diff"], "ci95": d["ci95"], "separated": d["separated"]})
+    return {"pair": pair, "models": [a, b], "cells": rows}
+
+
+def _signed(x: float) -> str:
+    return f"{round(x, 3) + 0.0:+.3f}"  # + 0.0: a difference of -1e-17 prints as +0.000, not -0.000
+
+
+def _model(v: dict) -> str:
+    sd = "" if v["seed_sd"] is None else f" ± {v['seed_sd']:.2f}"
+    return (f"{v['mean_success']:.3f}{sd} [{v['ci95'][0]:.2f}, {v['ci95'][1]:.2f}] "
+            f"{v['successes']}/{v['episodes']}")
+
+
+def markdown(s: dict) -> str:
+    a, b = s["models"]
+    lines = [f"### {s['pair']}, every comparison", "",
+             ("Mean success over tasks ± sd over training seeds, [pooled 95% Wilson interval], "
+              "successes/episodes; difference of mean success with its 95% interval (Newcombe per task, "
+              "combined), from each cell's compare.json."), "",
+             f"| cell | tasks | seeds | {a} | {b} | difference [95% CI] | separated |",
+             "|---|---:|---:|---:|---:|---:|---|"]
+    for r in s["cells"]:
+        seeds = {v["seeds"] for v in r["models"].values()}
+        lines.append(f"| {r['cell']} | {r['tasks']} | {'/'.join(str(x) for x in sorted(seeds))} | "
+                     f"{_model(r['models'][a])} | {_model(r['models'][b])} | "
+                     f"{_signed(r['mean_diff'])} [{_signed(r['ci95'][0])}, {_signed(r['ci95'][1])}] | "
+                     f"{'yes' if r['separated'] else 'no'} |")
+    wins = sum(r["separated"] and r["mean_diff"] > 0 for r in s["cells"])
+    losses = sum(r["separated"] and r["mean_diff"] < 0 for r in s["cells"])
+    lines += ["", (f"{a} is separated above {b} in {wins} of {len(s['cells'])} cells and below it in {losses}; "
+                   f"the other {len(s['cells']) - wins - losses} are not separated.")]
+    return "\n".join(lines) + "\n"
+
+
+def plot(s: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = s["cells"]
+    fig, ax = plt.subplots(figsize=(6.4, 0.55 * len(rows) + 1.4))
+    for i, r in enumerate(rows):
+        y = len(rows) - 1 - i
+        lo, hi = r["ci95"]
+        ax.plot([lo, hi], [y, y], color="tab:blue", lw=2)
+        ax.plot([r["mean_diff"]], [y], "o", color="tab:blue", mfc="tab:blue" if r["separated"] else "white", ms=7)
+    ax.axvline(0, color="grey", lw=1, ls="--")
+    ax.set_yticks(range(len(rows)), [r["cell"] for r in reversed(rows)])
+    ax.set_xlabel(f"{s['pair']}: difference of mean success\n(95% CI; filled: separated from 0)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _cell_arg(s: str) -> tuple[str, str]:
+    label, sep, path = s.partition("=")
+    if not sep or not label or not path:
+        raise argparse.ArgumentTypeError(f"--cell {s!r}: expected LABEL=PATH (an `eval compare --out` directory)")
+    return label, path
+
+
+def add_parser(sub) -> None:
+    s = sub.add_parser("summary", help="one pair of models over many `eval compare` outputs: table and forest plot")
+    s.add_argument("--cell", action="append", type=_cell_arg, required=True, metavar="LABEL=PATH",
+                   help="one comparison (an `eval compare --out` directory or its compare.json); repeat")
+    s.add_argument("--out", required=True, help="output directory (summary.json, summary.md, summary.png)")
+
+
+def run(args) -> int:
+    try:
+        s = summarize(args.cell)
+    except CompareError as e:
+        print(f"futureduet eval summary: error: {e}", file=sys.stderr)
+        return 2
+    write_outputs(args.out, "summary", s, markdown, plot)
+    return 0
