@@ -33,8 +33,9 @@ from futureduet.training.config import TrainConfig
 # Fields that change how fast or how loudly a stage runs, not what it writes.
 VOLATILE = frozenset({"progress", "workers", "threads", "num_workers", "videos", "log_every", "tensorboard",
                       "save_every", "keep_last", "resume", "stop_at", "eval_every", "eval_workers",
-                      # compiled sampling agrees with eager within ~5e-7: a speed switch, not a new result
-                      "compile"})
+                      # compiled or batched sampling agrees with eager batch-1 sampling up to rounding:
+                      # speed switches, not a new result
+                      "compile", "batch"})
 
 
 class StageError(RuntimeError):

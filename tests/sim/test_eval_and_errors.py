@@ -151,3 +151,44 @@ def test_compile_reaches_the_worker_policy_and_only_checkpoints_take_it(tmp_path
     assert not out.exists()  # refused before anything was written
     suite = get_suite("mw-quick")
     assert summarize(EvalConfig(policy=ckpt, suite="mw-quick", compile=True), suite.tasks, [])["compiled_sampling"] is True
+
+
+def test_batch_is_refused_where_it_cannot_apply(tmp_path, capsys):
+    from futureduet.eval.cli import main
+    from futureduet.policy.testing import make_tiny_checkpoint
+
+    ckpt = str(make_tiny_checkpoint(tmp_path / "c", "tiny"))
+    base = ["sim", "--suite", "mw-quick", "--out", str(tmp_path / "e")]
+    for extra, message in ((["--policy", "expert", "--batch", "2"], "is a expert policy"),
+                           (["--policy", ckpt, "--batch", "0"], "--batch must be >= 1"),
+                           (["--policy", ckpt, "--batch", "2", "--compile"], "do not combine")):
+        assert main([*base, *extra]) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "e").exists()
+
+
+@pytest.mark.slow
+def test_batched_episodes_are_the_episodes_run_one_by_one(tmp_path):
+    # `--batch 2` runs the same seeds with the same per-episode noise: every episode ends the same
+    # way, at the same step, as with `--batch 1` (in process and on 2 workers). Only the rounding
+    # of the batched matmul differs, so the final distances agree closely, not bit for bit.
+    from futureduet.eval.sim_eval import EvalConfig, run_eval
+    from futureduet.policy.testing import make_tiny_checkpoint
+
+    ckpt = str(make_tiny_checkpoint(tmp_path / "c", "tiny"))
+    rows = {}
+    for batch, workers in ((1, 1), (2, 1), (2, 2)):
+        out = tmp_path / f"b{batch}w{workers}"
+        s = run_eval(EvalConfig(policy=ckpt, suite="mw-quick", tasks=("drawer-close", "push"), episodes=2,
+                                out=str(out), videos=0, progress=False, batch=batch, workers=workers))
+        assert s["throughput"]["batch"] == batch and s["throughput"]["new_episodes"] == 4
+        rows[batch, workers] = sorted((json.loads(f.read_text()) for f in (out / "episodes").rglob("*.json")),
+                                      key=lambda r: (r["task"], r["seed"]))
+        assert not any(r.get("error") for r in rows[batch, workers])
+    one = rows[1, 1]
+    for other in ((2, 1), (2, 2)):
+        got = rows[other]
+        assert [(r["task"], r["seed"], r["success"], r["length"]) for r in got] == \
+            [(r["task"], r["seed"], r["success"], r["length"]) for r in one]
+        for a, b in zip(got, one):
+            assert a["progress"] == pytest.approx(b["progress"], rel=1e-2, abs=1e-3)

@@ -131,8 +131,9 @@ def test_budget_dry_run_prints_what_it_cut(tmp_path, capsys):
     assert plan["estimate_hours"] <= tight and len(plan["arms"]) < 6
     assert cli(args + ["--budget-hours", "100"]) == 0
     assert json.loads(capsys.readouterr().out)["budget"]["cut"] == ["nothing"]
-    assert cli(args + ["--compile-eval"]) == 0  # the switch reaches the plan (and each job's EvalConfig)
-    assert json.loads(capsys.readouterr().out)["compile_eval"] is True
+    assert cli(args + ["--compile-eval", "--eval-batch", "8"]) == 0  # the switches reach the plan
+    plan = json.loads(capsys.readouterr().out)
+    assert plan["compile_eval"] is True and plan["eval_batch"] == 8
 
 
 def _fake_result(tmp_path):

@@ -39,6 +39,10 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--compile", action="store_true",
                    help="checkpoints only: compile the sampling step with inductor in each worker (pays "
                         "~10-60 s once per worker, then ~20%% cheaper inference; docs/performance.md)")
+    s.add_argument("--batch", type=int, default=1, metavar="N",
+                   help="checkpoints only: run N episodes of a task at once per worker with their policy calls "
+                        "batched (same seeds and noise; ~12%% less CPU time, far less wall time where a core is spare; "
+                        "docs/performance.md)")
     s.add_argument("--videos", type=int, default=3, help="rollout videos (first episode of N tasks)")
     s.add_argument("--allow-demo-seeds", action="store_true")
     s.add_argument("--no-progress", action="store_true")
@@ -74,7 +78,7 @@ def main(argv: list[str]) -> int:
                          tasks=tuple(t for t in args.tasks.split(",") if t), replan_steps=args.replan_steps,
                          num_steps=args.num_steps, temporal_ensemble=args.temporal_ensemble, videos=args.videos, allow_demo_seeds=args.allow_demo_seeds,
                          progress=not args.no_progress, seeds_from=args.seeds_from, client=args.client,
-                         compile=args.compile)
+                         compile=args.compile, batch=args.batch)
         summary = run_eval(cfg)
     except (UnknownNameError, ValueError, ConnectionError, FileNotFoundError) as e:
         print(f"futureduet eval: error: {e}", file=sys.stderr)

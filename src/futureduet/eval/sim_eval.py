@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import os
 import socket
+import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass
@@ -66,6 +67,9 @@ class EvalConfig:
     # Each worker process pays the compile once (~10-60 s on 2 cores), then an episode's inference
     # is ~20% cheaper (docs/performance.md); outputs agree with eager within ~5e-7, not bit for bit.
     compile: bool = False
+    # Checkpoints only: run this many episodes of a task at once per worker, their re-planning
+    # calls batched into one model call (eval/batched.py); the same seeds and per-episode noise.
+    batch: int = 1
 
 
 # ---- policies -------------------------------------------------------------------------------------
@@ -197,7 +201,7 @@ def worker_policy(policy: str, client: str = "exact", num_steps: int | None = No
 
 
 def eval_job(cfg_dict: dict, task: str, seed: int, video: bool) -> dict:
-    from futureduet.sim.rollout import make_env, run_episode
+    from futureduet.sim.rollout import make_env
 
     cfg = EvalConfig(**cfg_dict)
     suite = get_suite(cfg.suite)
@@ -210,14 +214,58 @@ def eval_job(cfg_dict: dict, task: str, seed: int, video: bool) -> dict:
             policy, meta = load_policy("expert", env)
         else:
             policy, meta = worker_policy(cfg.policy, cfg.client, cfg.num_steps, cfg.compile)
+    except Exception as e:  # noqa: BLE001 - one broken episode must not stop the run
+        return _error_row(task, seed, e)
+    return _episode(cfg, env, policy, meta, task, seed, video)
+
+
+def eval_batch_job(cfg_dict: dict, task: str, items: list[tuple[int, bool]], on_done=None) -> list[dict]:
+    """`eval_job` for several (seed, video) episodes of one task, `cfg.batch` at a time with
+    batched policy calls (eval/batched.py); `on_done(row)` is called as each episode ends."""
+    from futureduet.eval.batched import run_batched, thread_env
+    from futureduet.sim.rollout import make_env
+
+    cfg = EvalConfig(**cfg_dict)
+    suite = get_suite(cfg.suite)
+    try:
+        policy, meta = worker_policy(cfg.policy, cfg.client, cfg.num_steps)
+    except Exception as e:  # noqa: BLE001
+        return [_error_row(task, seed, e) for seed, _ in items]
+
+    def episode(session, item):
+        seed, video = item
+        try:
+            env = thread_env((task, cfg.setting, cfg.image_size),
+                             lambda: make_env(suite, suite.task(task), cfg.setting, cfg.image_size))
+        except Exception as e:  # noqa: BLE001
+            row = _error_row(task, seed, e)
+        else:
+            row = _episode(cfg, env, session, meta, task, seed, video)
+        if on_done is not None:
+            on_done(row)
+        return row
+
+    return run_batched(policy, items, episode, cfg.batch)
+
+
+def _error_row(task: str, seed: int, e: BaseException) -> dict:
+    return {"task": task, "seed": seed, "success": False, "length": 0, "seconds": 0.0,
+            "error": f"{type(e).__name__}: {e}"}
+
+
+def _episode(cfg: EvalConfig, env, policy, meta: dict, task: str, seed: int, video: bool) -> dict:
+    """One episode through the broker; its row, also written to OUT/episodes/TASK/seed_N.json."""
+    from futureduet.sim.rollout import run_episode
+
+    try:
         replan = replan_steps_from(meta, cfg.replan_steps)  # default: the checkpoint's metadata
         broker = ActionChunkBroker(policy, replan, temporal_ensemble=cfg.temporal_ensemble)
         res = run_episode(env, broker, seed, video=video)
     except Exception as e:  # noqa: BLE001 - one broken episode must not stop the run
-        return {"task": task, "seed": seed, "success": False, "length": 0, "seconds": 0.0,
-                "error": f"{type(e).__name__}: {e}"}
+        return _error_row(task, seed, e)
     out = res.summary()
     root = Path(cfg.out)
+    suite = get_suite(cfg.suite)
     if video and res.video:
         path = root / "videos" / f"{task}_seed{seed}.mp4"
         write_mp4(path, np.stack(res.video), suite.fps)
@@ -297,6 +345,13 @@ def run_eval(cfg: EvalConfig) -> dict:
         raise ValueError("--client openpi drives a ws:// server; --policy is not a ws:// address")
     plan = seed_plan(cfg, suite, tasks)
     check_compile(cfg.compile, kind, cfg.policy)
+    if cfg.batch < 1:
+        raise ValueError(f"--batch must be >= 1 (got {cfg.batch})")
+    if cfg.batch > 1 and kind != "checkpoint":
+        raise ValueError(f"--batch runs a checkpoint's episodes side by side; '{cfg.policy}' is a {kind} policy")
+    if cfg.batch > 1 and cfg.compile:
+        raise ValueError("--batch and --compile do not combine (the compiled step is built for one batch "
+                         "size); choose one")
     if kind != "expert":  # check the policy once here (eager: compiling is lazy), before any worker starts
         pol, meta = load_policy(cfg.policy, client=cfg.client, num_steps=cfg.num_steps)
         check_policy_matches(meta, suite, cfg.image_size)
@@ -323,7 +378,27 @@ def run_eval(cfg: EvalConfig) -> dict:
     # One OpenMP thread per worker: several workers x several spin-waiting threads on a small CPU
     # made a 200-step episode take minutes instead of seconds. Spawned workers inherit this.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    if cfg.workers > 1 and len(jobs) > 1:
+    if cfg.batch > 1:
+        by_task: dict[str, list[tuple[int, bool]]] = {}
+        for task, seed, video in jobs:
+            by_task.setdefault(task, []).append((seed, video))
+        if cfg.workers > 1 and len(by_task) > 1:
+            with ProcessPoolExecutor(cfg.workers, mp_context=get_context("spawn")) as pool:
+                pending = {pool.submit(eval_batch_job, cfg_dict, t, items) for t, items in by_task.items()}
+                while pending:
+                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for f in done:
+                        results.extend(_report_one(r, bar) for r in f.result())
+        else:
+            lock = threading.Lock()
+
+            def report(row: dict) -> None:  # episode threads finish one at a time into the table
+                with lock:
+                    results.append(_report_one(row, bar))
+
+            for t, items in by_task.items():
+                eval_batch_job(cfg_dict, t, items, on_done=report)
+    elif cfg.workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(cfg.workers, mp_context=get_context("spawn")) as pool:
             pending = {pool.submit(eval_job, cfg_dict, *j) for j in jobs}
             while pending:
@@ -339,7 +414,7 @@ def run_eval(cfg: EvalConfig) -> dict:
     summary = summarize(cfg, tasks, results, plan)
     summary["throughput"] = {"seconds": round(elapsed, 1), "new_episodes": len(jobs), "env_steps": new_steps,
                              "env_steps_per_s": round(new_steps / max(elapsed, 1e-9), 1),
-                             "workers": cfg.workers}
+                             "workers": cfg.workers, "batch": cfg.batch}
     write_reports(out, summary)
     return summary
 

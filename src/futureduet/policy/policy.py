@@ -236,21 +236,69 @@ class Policy:
         if obs.get("control/observe_only") is True:  # same meaning as over the websocket
             self.observe(obs)
             return {"observed": True}
-        model_obs = self.prepare(obs)
-        cfg = self._s.cfg
-        noise = torch.randn((1, cfg.horizon, cfg.action_dim), generator=self._generator).to(self._s.device)
-        with self._s.model_lock, torch.inference_mode():
-            actions = self._s.model.sample_actions(model_obs, num_steps=self._s.num_steps, noise=noise)
-        actions = actions[0].float().cpu().numpy()  # (H, A), normalised
-        if self._s.normalizer is not None and "action" in self._s.normalizer:
-            actions = self._s.normalizer.unnormalize("action", actions)
-        actions = np.asarray(actions, dtype=np.float32)
-        if not np.isfinite(actions).all():
-            raise NonFiniteActionsError(
-                f"the model produced {int((~np.isfinite(actions)).sum())} non-finite action value(s) for this "
-                "observation (inputs far outside the training range?); no actions were returned"
-            )
-        return {"actions": actions}
+        return Policy.infer_many([self], [obs])[0]
+
+    @staticmethod
+    def infer_many(sessions: list[Policy], observations: list[dict], *, return_errors: bool = False) -> list:
+        """`infer` for several sessions of one model in one batched `sample_actions` call (episodes
+        run side by side, `eval sim --batch`): each session records its observation and draws its
+        noise from its own generator exactly as `infer` does, so its chunk equals the one `infer`
+        returns up to the rounding of a batched matmul. Observations whose inputs differ in shape
+        (prompts of other lengths) go in separate calls. Every observation must be a query. With
+        `return_errors`, a session whose observation is refused (or whose chunk is non-finite) gets
+        its exception in its place of the list and the others are answered; otherwise it raises."""
+        if len(sessions) != len(observations) or not sessions:
+            raise ValueError(f"infer_many needs one observation per session (got {len(sessions)} sessions, "
+                             f"{len(observations)} observations)")
+        shared = sessions[0]._s
+        if any(p._s is not shared for p in sessions):
+            raise ValueError("infer_many batches sessions of one model; these come from different policies")
+        cfg = shared.cfg
+        n = len(sessions)
+        inputs: list = [None] * n
+        noises: list = [None] * n
+        replies: list = [None] * n
+        for i, (p, obs) in enumerate(zip(sessions, observations)):
+            if obs.get("control/observe_only") is True:
+                raise ValueError("infer_many plans only; call observe() for an observe_only frame")
+            try:
+                inputs[i] = p.prepare(obs)
+            except Exception as e:
+                if not return_errors:
+                    raise
+                replies[i] = e
+                continue
+            noises[i] = torch.randn((1, cfg.horizon, cfg.action_dim), generator=p._generator)
+        groups: dict[tuple, list[int]] = {}
+        for i, x in enumerate(inputs):
+            if x is not None:
+                groups.setdefault(tuple((k, tuple(v.shape), v.dtype) for k, v in sorted(x.items())), []).append(i)
+        chunks: list[np.ndarray | None] = [None] * n
+        with shared.model_lock, torch.inference_mode():
+            for rows in groups.values():
+                batch = {k: torch.cat([inputs[i][k] for i in rows]) for k in inputs[rows[0]]}
+                noise = torch.cat([noises[i] for i in rows]).to(shared.device)
+                out = shared.model.sample_actions(batch, num_steps=shared.num_steps, noise=noise)
+                for j, i in enumerate(rows):
+                    chunks[i] = out[j].float().cpu().numpy()  # (H, A), normalised
+        for i, actions in enumerate(chunks):
+            if actions is None:  # refused above
+                continue
+            if shared.normalizer is not None and "action" in shared.normalizer:
+                actions = shared.normalizer.unnormalize("action", actions)
+            actions = np.asarray(actions, dtype=np.float32)
+            if not np.isfinite(actions).all():
+                which = f" (session {i} of {n})" if n > 1 else ""
+                err = NonFiniteActionsError(
+                    f"the model produced {int((~np.isfinite(actions)).sum())} non-finite action value(s) for this "
+                    f"observation{which} (inputs far outside the training range?); no actions were returned"
+                )
+                if not return_errors:
+                    raise err
+                replies[i] = err
+                continue
+            replies[i] = {"actions": actions}
+        return replies
 
     def prepare(self, obs: dict) -> dict[str, torch.Tensor]:
         """Validate and record one observation; return the model's input tensors for it (what

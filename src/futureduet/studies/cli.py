@@ -37,6 +37,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--compile-eval", action="store_true",
                    help="evaluate with compiled sampling (`eval sim --compile`: ~20%% cheaper episodes after "
                         "a ~10-60 s compile per job)")
+    r.add_argument("--eval-batch", type=int, default=1, metavar="N",
+                   help="evaluate N episodes side by side with batched policy calls (`eval sim --batch`)")
     r.add_argument("--threads", type=int, default=1, help="torch threads per job")
     r.add_argument("--parallel", type=int, default=2,
                    help="jobs (arm, seed) at once, one process each (default 2: one per core of a 2-core CPU)")
@@ -103,7 +105,8 @@ def main(argv: list[str]) -> int:
                           episodes=a.episodes, data=a.data, teacher=a.teacher, teacher_steps=a.teacher_steps,
                           train_steps=a.train_steps, batch_size=a.batch_size,
                           seeds=tuple(int(s) for s in split(a.seeds)), eval_episodes=a.eval_episodes,
-                          arms=split(a.arms), workers=a.workers, compile_eval=a.compile_eval, threads=a.threads, parallel=a.parallel,
+                          arms=split(a.arms), workers=a.workers, compile_eval=a.compile_eval, eval_batch=a.eval_batch,
+                          threads=a.threads, parallel=a.parallel,
                           budget_hours=a.budget_hours, progress_every=a.progress_every,
                           readout_queries=a.readout_queries, progress=not a.no_progress,
                           dry_run=a.dry_run)

@@ -64,6 +64,7 @@ class StudyConfig:
     arms: tuple[str, ...] = ()  # subset of the study's arms (default: all)
     workers: int = 1  # sim worker processes per job
     compile_eval: bool = False  # evaluate with compiled sampling (`eval sim --compile`)
+    eval_batch: int = 1  # episodes side by side per evaluation (`eval sim --batch`)
     threads: int = 1  # torch threads per job
     parallel: int = 2  # jobs (arm, seed) at once, one process each
     budget_hours: float | None = None  # fit arms x seeds x evaluation episodes into this wall time
@@ -190,6 +191,7 @@ class Study:
             "arms": [{**asdict(a), "cache": self.cache_dir(a).name} for a in self.arms],
             "seeds": list(c.seeds), "train_steps": c.train_steps, "batch_size": c.batch_size,
             "eval_episodes_per_task": c.eval_episodes, "compile_eval": c.compile_eval,
+            "eval_batch": c.eval_batch,
             "eval_seeds": [EVAL_SEED_BASE, EVAL_SEED_BASE + c.eval_episodes - 1],
             "trainings": len(self.arms) * len(c.seeds), "teacher": self.need_teacher, "parallel": c.parallel,
             "estimate_hours": round(budget.estimate_hours(self.work(), self.costs()), 2),
@@ -266,7 +268,7 @@ class Study:
             ev = pl.evaluate(EvalConfig(policy=str(trained["deployed"]), suite=c.suite, setting=c.setting,
                                         episodes=c.eval_episodes, tasks=tuple(self.tasks), out=str(d / "eval"),
                                         workers=c.workers, videos=1, progress=self._bars(),
-                                        compile=c.compile_eval))
+                                        compile=c.compile_eval, batch=c.eval_batch))
             res = json.loads(ev["results"].read_text())
             new = res.get("throughput", {}).get("new_episodes", 0)
             if pl.run_id(d / "eval", "eval") != before and new:
