@@ -171,11 +171,19 @@ def plot(c: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def _model_arg(s: str) -> tuple[str, str]:
-    name, sep, pattern = s.partition("=")
-    if not sep or not name or not pattern:
-        raise argparse.ArgumentTypeError(f"--model {s!r}: expected NAME=GLOB (e.g. futureduet='runs/fd_s*/eval')")
-    return name, pattern
+def labelled_arg(flag: str, form: str, example: str):
+    """An argparse type for `LABEL=VALUE` options (`--model NAME=GLOB`, `--cell LABEL=PATH`)."""
+
+    def parse(s: str) -> tuple[str, str]:
+        label, sep, value = s.partition("=")
+        if not sep or not label or not value:
+            raise argparse.ArgumentTypeError(f"{flag} {s!r}: expected {form} (e.g. {example})")
+        return label, value
+
+    return parse
+
+
+_model_arg = labelled_arg("--model", "NAME=GLOB", "futureduet='runs/fd_s*/eval'")
 
 
 def add_parser(sub) -> None:

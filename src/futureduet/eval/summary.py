@@ -15,12 +15,11 @@ cell's difference with its 95% interval, the zero line, separated cells filled).
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
-from futureduet.eval.compare import CompareError, write_outputs
+from futureduet.eval.compare import CompareError, labelled_arg, write_outputs
 
 
 def _load(label: str, path: str) -> dict:
@@ -116,11 +115,7 @@ def plot(s: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def _cell_arg(s: str) -> tuple[str, str]:
-    label, sep, path = s.partition("=")
-    if not sep or not label or not path:
-        raise argparse.ArgumentTypeError(f"--cell {s!r}: expected LABEL=PATH (an `eval compare --out` directory)")
-    return label, path
+_cell_arg = labelled_arg("--cell", "LABEL=PATH", "\"mw10 clean\"=docs/results/mw10_clean, an `eval compare --out` directory")
 
 
 def add_parser(sub) -> None:
