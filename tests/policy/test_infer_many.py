@@ -1,11 +1,9 @@
 """`Policy.infer_many` and the episode batcher of `eval sim --batch` (eval/batched.py)."""
 
-import threading
-
 import numpy as np
 import pytest
 
-from futureduet.eval.batched import InferenceBatcher, run_batched
+from futureduet.eval.batched import run_batched
 from futureduet.policy.spec import fake_policy_observation
 
 
@@ -56,26 +54,26 @@ def test_batcher_meets_the_calls_of_every_running_episode(tiny_policy):
         session.reset()
         return [session.infer(_episode_obs(cfg, e, k))["actions"] for k in range(n)]
 
+    from futureduet.policy import Policy
+
     calls = []
-    real = InferenceBatcher._run_if_all_waiting
+    real = Policy.infer_many
 
-    def counting(self):
-        before = self.calls
-        real(self)
-        if self.calls > before:
-            calls.append(threading.current_thread().name)
+    def counting(sessions, observations, **kw):
+        calls.append(len(sessions))
+        return real(sessions, observations, **kw)
 
-    InferenceBatcher._run_if_all_waiting = counting
+    Policy.infer_many = staticmethod(counting)
     try:
         got = run_batched(tiny_policy, list(enumerate(lengths)), episode, batch=3)
     finally:
-        InferenceBatcher._run_if_all_waiting = real
+        Policy.infer_many = staticmethod(real)
     for e, n in enumerate(lengths):
         lone = tiny_policy.new_session()
         lone.reset()
         for k in range(n):
             np.testing.assert_allclose(got[e][k], lone.infer(_episode_obs(cfg, e, k))["actions"], rtol=1e-4, atol=1e-5)
-    assert len(calls) < sum(lengths)  # 11 queries met in fewer model calls
+    assert sum(calls) == sum(lengths) and len(calls) < sum(lengths)  # 11 queries met in fewer calls
 
 
 def test_a_refused_observation_fails_its_episode_only_and_none_hangs(tiny_policy):

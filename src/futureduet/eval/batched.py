@@ -33,7 +33,6 @@ class InferenceBatcher:
         self._pending: dict[int, tuple[Policy, dict]] = {}
         self._replies: dict[int, dict | BaseException] = {}
         self._next = 0
-        self.calls = 0  # batched model calls made (a measure of how well the calls met)
 
     def infer(self, session: Policy, obs: dict) -> dict:
         with self._cond:
@@ -59,7 +58,6 @@ class InferenceBatcher:
         tickets = list(self._pending)
         sessions, observations = zip(*(self._pending[t] for t in tickets))
         self._pending.clear()
-        self.calls += 1
         try:  # a refused observation is that episode's error; the others are answered
             replies = Policy.infer_many(list(sessions), list(observations), return_errors=True)
         except Exception as e:  # noqa: BLE001 - anything else reaches every waiting episode, none hangs

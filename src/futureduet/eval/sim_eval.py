@@ -64,8 +64,8 @@ class EvalConfig:
     # as openpi's examples use it: one query per replan_steps actions, no extensions).
     client: str = "exact"
     # Checkpoints only: compile each worker's Euler step with inductor (`Policy(compile=True)`).
-    # Each worker process pays the compile once (~10-60 s on 2 cores), then an episode's inference
-    # is ~20% cheaper (docs/performance.md); outputs agree with eager within ~5e-7, not bit for bit.
+    # Each worker process pays the compile once (37-39 s measured, cold cache), then its episodes
+    # are 15-17% cheaper (docs/performance.md); outputs agree with eager within ~5e-7, not bit for bit.
     compile: bool = False
     # Checkpoints only: run this many episodes of a task at once per worker, their re-planning
     # calls batched into one model call (eval/batched.py); the same seeds and per-episode noise.
