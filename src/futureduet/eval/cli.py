@@ -38,7 +38,7 @@ def _parser() -> argparse.ArgumentParser:
                         "i-th oldest (ACT; M=0.01 there, with --replan-steps 1); default off")
     s.add_argument("--compile", action="store_true",
                    help="checkpoints only: compile the sampling step with inductor in each worker (pays "
-                        "~10-60 s once per worker, then ~20%% cheaper inference; docs/performance.md)")
+                        "~40 s once per worker, then 15-17%% cheaper episodes; docs/performance.md)")
     s.add_argument("--batch", type=int, default=1, metavar="N",
                    help="checkpoints only: run N episodes of a task at once per worker with their policy calls "
                         "batched (same seeds and noise; ~12%% less CPU time, far less wall time where a core is spare; "

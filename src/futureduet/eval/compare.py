@@ -206,11 +206,17 @@ def write_outputs(out: str | Path, stem: str, result: dict, to_markdown, to_plot
     print(f"wrote {out}/{stem}.json, {stem}.md, {stem}.png")
 
 
-def run(args) -> int:
+def run_command(command: str, build, out: str | Path, to_markdown, to_plot) -> int:
+    """The body of `eval compare` / `curve` / `summary`: build the result, or print why not (exit 2);
+    then write OUT/COMMAND.{json,md,png}."""
     try:
-        c = compare(args.model)
+        result = build()
     except CompareError as e:
-        print(f"futureduet eval compare: error: {e}", file=sys.stderr)
+        print(f"futureduet eval {command}: error: {e}", file=sys.stderr)
         return 2
-    write_outputs(args.out, "compare", c, markdown, plot)
+    write_outputs(out, command, result, to_markdown, to_plot)
     return 0
+
+
+def run(args) -> int:
+    return run_command("compare", lambda: compare(args.model), args.out, markdown, plot)

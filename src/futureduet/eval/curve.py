@@ -17,10 +17,9 @@ each training seed as a dot, thin lines per task, the target as a dashed line).
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
-from futureduet.eval.compare import CompareError, load_results, pool_runs, write_outputs
+from futureduet.eval.compare import CompareError, load_results, pool_runs, run_command
 
 
 def curve(points: list[tuple[float, str]], x_label: str = "budget", target: float | None = None) -> dict:
@@ -115,10 +114,4 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    try:
-        c = curve(args.point, args.x_label, args.target)
-    except CompareError as e:
-        print(f"futureduet eval curve: error: {e}", file=sys.stderr)
-        return 2
-    write_outputs(args.out, "curve", c, markdown, plot)
-    return 0
+    return run_command("curve", lambda: curve(args.point, args.x_label, args.target), args.out, markdown, plot)

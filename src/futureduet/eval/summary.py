@@ -16,10 +16,9 @@ cell's difference with its 95% interval, the zero line, separated cells filled).
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
-from futureduet.eval.compare import CompareError, labelled_arg, write_outputs
+from futureduet.eval.compare import CompareError, labelled_arg, run_command
 
 
 def _load(label: str, path: str) -> dict:
@@ -126,10 +125,4 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    try:
-        s = summarize(args.cell)
-    except CompareError as e:
-        print(f"futureduet eval summary: error: {e}", file=sys.stderr)
-        return 2
-    write_outputs(args.out, "summary", s, markdown, plot)
-    return 0
+    return run_command("summary", lambda: summarize(args.cell), args.out, markdown, plot)

@@ -35,8 +35,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--arms", default="", help="comma-separated subset of the study's arms")
     r.add_argument("--workers", type=int, default=1, help="sim worker processes per job")
     r.add_argument("--compile-eval", action="store_true",
-                   help="evaluate with compiled sampling (`eval sim --compile`: ~20%% cheaper episodes after "
-                        "a ~10-60 s compile per job)")
+                   help="evaluate with compiled sampling (`eval sim --compile`: 15-17%% cheaper episodes after "
+                        "a ~40 s compile per job)")
     r.add_argument("--eval-batch", type=int, default=1, metavar="N",
                    help="evaluate N episodes side by side with batched policy calls (`eval sim --batch`)")
     r.add_argument("--threads", type=int, default=1, help="torch threads per job")
