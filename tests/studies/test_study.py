@@ -166,6 +166,55 @@ def test_study_report_regenerates_the_table_from_study_json(tmp_path, capsys):
     assert "no study.json there" in capsys.readouterr().err
 
 
+def test_study_report_merges_runs_of_one_study_and_refuses_mismatches(tmp_path, capsys):
+    from futureduet.studies.report import regenerate
+
+    full = _fake_result(tmp_path / "x")
+    a, b = json.loads(json.dumps(full)), json.loads(json.dumps(full))
+    a["runs"] = [r for r in full["runs"] if r["seed"] == 0]  # seed 0 of both arms
+    b["runs"] = [r for r in full["runs"] if r["arm"] == "separate"]  # both seeds of one arm, seed 0 again
+    b["plan"]["arms"] = [x for x in full["plan"]["arms"] if x["name"] == "separate"]
+    b["plan"]["compile_eval"] = True  # a speed switch: no obstacle
+    for name, result in (("a", a), ("b", b)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "study.json").write_text(json.dumps(result))
+    save = tmp_path / "merged"
+    assert cli(["study", "report", str(tmp_path / "a"), str(tmp_path / "b"), "--merge", "--save", str(save)]) == 0
+    merged = json.loads((save / "study.json").read_text())
+    assert [(r["arm"], r["seed"]) for r in merged["runs"]] == [("main-only", 0), ("separate", 0), ("separate", 1)]
+    assert merged["plan"]["seeds"] == [0, 1] and len(merged["plan"]["merged_from"]) == 2
+    assert merged["summary"]["separate"]["overall"]["n"] == 2 and merged["summary"]["main-only"]["overall"]["n"] == 1
+    text = capsys.readouterr().out
+    assert "| `separate` | 87.5 ± 17.7 | 0.0 ± 0.0 | **43.8 ± 8.8** |" in text and "| `main-only` | 50.0 | 0.0 | **25.0** |" in text
+    assert (save / "study.png").is_file() and regenerate(merged) in (save / "study.md").read_text() + "\n"
+    assert cli(["study", "report", str(save)]) == 0  # the saved merge regenerates like any study
+    assert "Merged from:" in capsys.readouterr().out
+
+    def refused(result, message):
+        (tmp_path / "c").mkdir(exist_ok=True)
+        (tmp_path / "c" / "study.json").write_text(json.dumps(result))
+        assert cli(["study", "report", str(tmp_path / "a"), str(tmp_path / "c"), "--merge"]) == 2
+        assert message in capsys.readouterr().err
+
+    other = json.loads(json.dumps(b))
+    other["plan"]["setting"] = "clean"
+    refused(other, "'setting' differs")
+    other = json.loads(json.dumps(b))
+    other["runs"][0]["mean_success"] = 0.9  # seed 0 of `separate`, also in a, with another result
+    refused(other, "arm 'separate' seed 0 has different results")
+    other = json.loads(json.dumps(b))
+    other["plan"]["arms"][0]["cache"] = "another"
+    refused(other, "arm 'separate' is another model there")
+    other = json.loads(json.dumps(b))
+    other["plan"]["data"], a["plan"]["data"] = "/d2", "/d1"
+    (tmp_path / "a" / "study.json").write_text(json.dumps(a))
+    refused(other, "trained on other demos")
+    (tmp_path / "c" / "study.json").write_text("{not json")
+    assert cli(["study", "report", str(tmp_path / "c")]) == 2 and "not valid JSON" in capsys.readouterr().err
+    assert cli(["study", "report", str(tmp_path / "a"), str(tmp_path / "b"), "--save", str(save)]) == 2
+    assert "give one path, or --merge" in capsys.readouterr().err
+
+
 def test_progress_line_has_an_eta_per_arm(tmp_path):
     from futureduet.studies.budget import Costs
     from futureduet.studies.progress import Progress

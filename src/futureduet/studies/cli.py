@@ -52,20 +52,41 @@ def _parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="regenerate the tables from study.json files (e.g. committed results/)")
     rep.add_argument("paths", nargs="+", help="study.json files, or study directories holding one")
     rep.add_argument("--out", default=None, help="write the tables to this markdown file too")
+    rep.add_argument("--merge", action="store_true",
+                     help="one table from several study.json files of the same study and setup (other arms, "
+                          "seeds or directories); refuses files whose setup or shared runs disagree")
+    rep.add_argument("--save", default=None, metavar="DIR",
+                     help="with --merge (or one path): write DIR/study.json, study.md and study.png, so "
+                          "`study report DIR` regenerates the table")
     return p
 
 
-def _report(paths: list[str], out: str | None) -> int:
+def _report(paths: list[str], out: str | None, merge: bool = False, save: str | None = None) -> int:
     from pathlib import Path
 
-    from futureduet.studies.report import regenerate
+    from futureduet.studies import report
 
-    parts = []
+    if save and not merge and len(paths) > 1:
+        raise ValueError("--save writes one study: give one path, or --merge")
+    loaded = []
     for p in paths:
         f = Path(p) / "study.json" if Path(p).is_dir() else Path(p)
         if not f.is_file():
             raise FileNotFoundError(f"{p}: no study.json there")
-        parts.append(regenerate(json.loads(f.read_text()), where=str(f)))
+        try:
+            loaded.append((json.loads(f.read_text()), str(f)))
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{f}: not valid JSON ({e})") from e
+    if merge:
+        loaded = [(report.merge(loaded), "merged")]
+    parts = [report.regenerate(r, where=w) for r, w in loaded]
+    if save:
+        result = report.merge(loaded) if not merge else loaded[0][0]  # merge of one = recomputed summary
+        root = Path(save)
+        root.mkdir(parents=True, exist_ok=True)
+        (root / "study.json").write_text(json.dumps(result, indent=2))
+        report.write_report(result, root)
+        print(f"wrote {root}/study.json, study.md, study.png", file=sys.stderr)
     text = "\n".join(parts)
     print(text)
     if out:
@@ -88,7 +109,7 @@ def main(argv: list[str]) -> int:
         return 0
     if a.command == "report":
         try:
-            return _report(a.paths, a.out)
+            return _report(a.paths, a.out, merge=a.merge, save=a.save)
         except (FileNotFoundError, ValueError, KeyError) as e:
             print(f"futureduet study report: error: {e}", file=sys.stderr)
             return 2

@@ -51,14 +51,17 @@ def markdown(result: dict) -> str:
              f"{plan['eval_seeds'][1]} (the same for every arm). Success rate in % (mean ± sd over seeds).")
     lines = [f"# Study `{plan['study']}` on `{plan['suite']}` ({plan['setting']})", "", plan["description"], "",
              setup, "",
-             "| arm | " + " | ".join(tasks) + " | overall | 95% interval (episodes) | deployed params | infer ms |",
-             "|---|" + "---:|" * (len(tasks) + 4)]
+             "| arm | " + " | ".join(tasks) + " | overall | 95% interval (episodes) | seeds | deployed params | infer ms |",
+             "|---|" + "---:|" * (len(tasks) + 5)]
     desc = {a["name"]: a["description"] for a in plan["arms"]}
     for arm, s in summ.items():
         lines.append(f"| `{arm}` | " + " | ".join(_fmt(s["tasks"][t]) for t in tasks)
-                     + f" | **{_fmt(s['overall'])}** | {_ci(s)} | {s['deployed_params'] / 1e6:.2f} M"
+                     + f" | **{_fmt(s['overall'])}** | {_ci(s)} | {s['overall']['n']}"
+                     + f" | {s['deployed_params'] / 1e6:.2f} M"
                      + f" | {s['infer_ms']:.0f} |")
     lines += ["", "Arms:", ""] + [f"- `{k}`: {v}" for k, v in desc.items()]
+    if plan.get("merged_from"):
+        lines += ["", "Merged from: " + ", ".join(f"`{w}`" for w in plan["merged_from"]) + "."]
     note = ("infer ms: median CPU latency of one `Policy.infer` (batch 1, one thread) on this machine; "
             "use `futureduet bench latency` for the benchmark.")
     lines += ["", note, ""]
@@ -81,6 +84,65 @@ def regenerate(result: dict, where: str = "study.json") -> str:
     arms = [a["name"] for a in plan["arms"]]
     summary = summarize_runs(result["runs"], arms, plan["tasks"], plan.get("eval_episodes_per_task"))
     return markdown({"plan": plan, "runs": result["runs"], "summary": summary})
+
+
+# Plan fields that decide what a run's numbers mean: study.json files merge only where they agree.
+_MUST_AGREE = ("study", "suite", "setting", "tasks", "preset", "train_steps", "batch_size",
+               "eval_episodes_per_task", "eval_seeds")
+# Per-invocation fields (speed switches, the cost model, the budget): dropped from a merged plan.
+_PER_RUN = ("compile_eval", "eval_batch", "parallel", "estimate_hours", "cost_model", "budget", "trainings", "teacher")
+
+
+def merge(results: list[tuple[dict, str]]) -> dict:
+    """One study.json from several runs of the same study (other arms or seeds, other directories).
+
+    Refuses files whose setup differs (any of `_MUST_AGREE`), an arm whose model differs between
+    files (its cache fingerprint covers the model config and the teacher path), and an (arm, seed)
+    that two files report with different numbers; the same (arm, seed) reported twice identically
+    (a resumed job) is kept once."""
+    from futureduet.studies.specs import get_study
+
+    if not results:
+        raise ValueError("nothing to merge")
+    for result, where in results:
+        for key in ("plan", "runs"):
+            if key not in result:
+                raise ValueError(f"{where}: not a study.json (no '{key}')")
+    first, first_where = results[0]
+    base = first["plan"]
+    arms: dict[str, dict] = {}
+    runs: dict[tuple[str, int], tuple[dict, str]] = {}
+    for result, where in results:
+        plan = result["plan"]
+        for key in _MUST_AGREE:
+            if plan.get(key) != base.get(key):
+                raise ValueError(f"cannot merge {where} with {first_where}: '{key}' differs "
+                                 f"({plan.get(key)!r} against {base.get(key)!r})")
+        if plan.get("data") and base.get("data") and plan["data"] != base["data"]:  # older files lack it
+            raise ValueError(f"cannot merge {where} with {first_where}: trained on other demos "
+                             f"({plan['data']} against {base['data']})")
+        for a in plan["arms"]:
+            seen = arms.setdefault(a["name"], a)
+            if seen.get("cache") != a.get("cache"):
+                raise ValueError(f"cannot merge {where}: arm '{a['name']}' is another model there "
+                                 f"(cache {a.get('cache')} against {seen.get('cache')})")
+        for r in result["runs"]:
+            k = (r["arm"], r["seed"])
+            if k in runs:
+                old, old_where = runs[k]
+                same = all(old.get(f) == r.get(f) for f in ("mean_success", "tasks", "episodes_per_task"))
+                if not same:
+                    raise ValueError(f"arm '{k[0]}' seed {k[1]} has different results in {old_where} and {where}")
+                continue
+            runs[k] = (r, where)
+    spec_order = {a.name: i for i, a in enumerate(get_study(base["study"]).arms)}
+    names = sorted(arms, key=lambda n: (spec_order.get(n, len(spec_order)), n))
+    plan = {k: v for k, v in base.items() if k not in _PER_RUN}
+    plan.update(arms=[arms[n] for n in names], seeds=sorted({s for _, s in runs}),
+                merged_from=[w for r, where in results for w in (r["plan"].get("merged_from") or [where])])
+    rows = [runs[k][0] for k in sorted(runs, key=lambda k: (names.index(k[0]), k[1]))]
+    summary = summarize_runs(rows, names, plan["tasks"], plan.get("eval_episodes_per_task"))
+    return {"plan": plan, "runs": rows, "summary": summary}
 
 
 def write_report(result: dict, root: Path) -> None:

@@ -187,7 +187,7 @@ class Study:
         c = self.cfg
         plan = {
             "study": self.spec.name, "description": self.spec.description, "suite": self.suite.name,
-            "setting": c.setting, "tasks": self.tasks, "preset": self.preset,
+            "setting": c.setting, "tasks": self.tasks, "preset": self.preset, "data": str(self.data.resolve()),
             "arms": [{**asdict(a), "cache": self.cache_dir(a).name} for a in self.arms],
             "seeds": list(c.seeds), "train_steps": c.train_steps, "batch_size": c.batch_size,
             "eval_episodes_per_task": c.eval_episodes, "compile_eval": c.compile_eval,
