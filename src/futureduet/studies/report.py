@@ -158,12 +158,19 @@ def write_report(result: dict, root: Path) -> None:
     arms = list(summ)
     fig, ax = plt.subplots(figsize=(1.2 * len(arms) + 2, 3.5))
     means = [100 * (summ[a]["overall"]["mean"] or 0) for a in arms]
-    errs = [100 * (summ[a]["overall"]["std"] or 0) for a in arms]
+    # Error bars: the pooled 95% Wilson interval (it exists for one seed too; the sd does not).
+    cis = [summ[a].get("ci95") or [summ[a]["overall"]["mean"] or 0] * 2 for a in arms]
+    errs = [[max(m - 100 * lo, 0) for m, (lo, _) in zip(means, cis)],
+            [max(100 * hi - m, 0) for m, (_, hi) in zip(means, cis)]]
     ax.bar(range(len(arms)), means, yerr=errs, capsize=3, color=[f"C{i}" for i in range(len(arms))])
+    for i, a in enumerate(arms):
+        n = summ[a]["overall"]["n"]
+        ax.text(i, 2, f"{n} seed{'s' * (n != 1)}", ha="center", fontsize=7, color="white")
     ax.set_xticks(range(len(arms)), arms, rotation=30, ha="right", fontsize=8)
-    ax.set_ylabel("success (%)")
+    ax.set_ylabel("success (%), 95% interval")
     ax.set_ylim(0, 100)
-    ax.set_title(f"{result['plan']['study']} study on {result['plan']['suite']}", fontsize=10)
+    plan = result["plan"]
+    ax.set_title(f"{plan['study']} study on {plan['suite']} ({plan.get('setting', '')})", fontsize=10)
     fig.tight_layout()
     fig.savefig(root / "study.png", dpi=120)
     plt.close(fig)
