@@ -75,11 +75,15 @@ def _ci(s: dict) -> str:
     return f"{100 * lo:.0f}-{100 * hi:.0f} (n={s['episodes']})"
 
 
-def regenerate(result: dict, where: str = "study.json") -> str:
-    """The study's table recomputed from its runs (a committed study.json is enough)."""
+def _require_study(result: dict, where: str) -> None:
     for key in ("plan", "runs"):
         if key not in result:
             raise ValueError(f"{where}: not a study.json (no '{key}')")
+
+
+def regenerate(result: dict, where: str = "study.json") -> str:
+    """The study's table recomputed from its runs (a committed study.json is enough)."""
+    _require_study(result, where)
     plan = result["plan"]
     arms = [a["name"] for a in plan["arms"]]
     summary = summarize_runs(result["runs"], arms, plan["tasks"], plan.get("eval_episodes_per_task"))
@@ -105,9 +109,7 @@ def merge(results: list[tuple[dict, str]]) -> dict:
     if not results:
         raise ValueError("nothing to merge")
     for result, where in results:
-        for key in ("plan", "runs"):
-            if key not in result:
-                raise ValueError(f"{where}: not a study.json (no '{key}')")
+        _require_study(result, where)
     first, first_where = results[0]
     base = first["plan"]
     arms: dict[str, dict] = {}
