@@ -77,15 +77,14 @@ def _report(paths: list[str], out: str | None, merge: bool = False, save: str | 
             loaded.append((json.loads(f.read_text()), str(f)))
         except json.JSONDecodeError as e:
             raise ValueError(f"{f}: not valid JSON ({e})") from e
-    if merge:
-        loaded = [(report.merge(loaded), "merged")]
-    parts = [report.regenerate(r, where=w) for r, w in loaded]
+    # One merge serves both: the merged table, and the saved study (a merge of one path recomputes its summary).
+    merged = report.merge(loaded) if merge or save else None
+    parts = [report.regenerate(merged, where="merged")] if merge else [report.regenerate(r, where=w) for r, w in loaded]
     if save:
-        result = report.merge(loaded) if not merge else loaded[0][0]  # merge of one = recomputed summary
         root = Path(save)
         root.mkdir(parents=True, exist_ok=True)
-        (root / "study.json").write_text(json.dumps(result, indent=2))
-        report.write_report(result, root)
+        (root / "study.json").write_text(json.dumps(merged, indent=2))
+        report.write_report(merged, root)
         print(f"wrote {root}/study.json, study.md, study.png", file=sys.stderr)
     text = "\n".join(parts)
     print(text)
