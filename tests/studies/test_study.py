@@ -306,3 +306,70 @@ def test_reused_data_of_another_setting_or_suite_is_refused(quick_demos, tmp_pat
     with pytest.raises(ValueError, match="holds suite 'mw-quick' demos"):
         Study(StudyConfig(study="wrist", out=str(tmp_path), data=str(data), suite="mw10", setting="clean"))
     Study(StudyConfig(study="wrist", out=str(tmp_path), data=str(data), setting="clean"))  # matches: fine
+
+
+def _study_json(tmp_path, study, rows, tasks=("drawer-close", "push")):
+    """A study.json of `study` whose runs are (arm, seed, {task: success}) rows, 4 episodes per task."""
+    from futureduet.studies.report import summarize_runs
+
+    arms = tuple(dict.fromkeys(a for a, _, _ in rows))
+    plan = Study(StudyConfig(study=study, out=str(tmp_path), arms=arms, seeds=(0, 1), eval_episodes=4,
+                             tasks=tasks)).plan()
+    runs = [{"arm": a, "seed": s, "mean_success": sum(t.values()) / len(t), "tasks": t, "episodes_per_task": 4,
+             "deployed_params": 1_000_000, "infer_ms": 90.0} for a, s, t in rows]
+    return {"plan": plan, "runs": runs, "summary": summarize_runs(runs, list(arms), list(tasks))}
+
+
+def test_study_report_measures_the_papers_orderings_on_matched_seeds(tmp_path, capsys):
+    from futureduet.eval.compare import combine_task_differences, newcombe_diff
+    from futureduet.studies.report import paper_orderings
+
+    rows = [("main-only", 0, {"drawer-close": 0.25, "push": 0.0}), ("main-only", 1, {"drawer-close": 0.5, "push": 0.0}),
+            ("separate-latent", 0, {"drawer-close": 1.0, "push": 0.25}),
+            ("separate-latent", 1, {"drawer-close": 0.75, "push": 0.25}),
+            ("heavy-encoder", 0, {"drawer-close": 1.0, "push": 0.5})]  # seed 0 only
+    result = _study_json(tmp_path, "wrist", rows)
+    got = {(o["lower"], o["higher"]): o for o in paper_orderings(result["plan"], result["runs"])}
+    assert set(got) == {("main-only", "separate-latent"), ("heavy-encoder", "separate-latent")}  # the pairs that ran
+    headline = got[("main-only", "separate-latent")]
+    # Pooled over seeds 0 and 1: drawer-close 7/8 against 3/8, push 2/8 against 0/8.
+    d, ci = combine_task_differences([newcombe_diff(7, 8, 3, 8), newcombe_diff(2, 8, 0, 8)])
+    assert headline["diff"] == pytest.approx(0.375) == pytest.approx(d) and headline["ci95"] == pytest.approx(list(ci))
+    assert headline["paper_diff"] == pytest.approx(69.7 - 34.3) and headline["seeds"] == [0, 1]
+    assert headline["verdict"] == ("reproduces (separated)" if ci[0] > 0 else "same direction, not separated")
+    heavy = got[("heavy-encoder", "separate-latent")]  # matched on seed 0 only: 4/4 vs 4/4, 1/4 vs 2/4
+    assert heavy["seeds"] == [0] and heavy["diff"] == pytest.approx(-0.125)
+    assert heavy["verdict"] == "reversed, not separated"
+    (tmp_path / "study.json").write_text(json.dumps(result))
+    assert cli(["study", "report", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert "| `main-only` < `separate-latent` | +37.5" in text and "| +35.4 | 0, 1 |" in text
+    assert "| 34.3 (Fig. 4) |" in text  # the paper's number beside the arm
+
+
+def test_study_report_merges_another_studys_arm_with_the_same_switches(tmp_path, capsys):
+    fact = _study_json(tmp_path, "factorial", [("separate-mask", 0, {"drawer-close": 0.5, "push": 0.0})])
+    wrist = _study_json(tmp_path, "wrist", [("separate-latent", 0, {"drawer-close": 0.75, "push": 0.25}),
+                                            ("main-only", 0, {"drawer-close": 0.25, "push": 0.0})])
+    for name, result in (("f", fact), ("w", wrist)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "study.json").write_text(json.dumps(result))
+    save = tmp_path / "merged"
+    assert cli(["study", "report", str(tmp_path / "f"), str(tmp_path / "w"), "--merge", "--save", str(save)]) == 0
+    merged = json.loads((save / "study.json").read_text())
+    # The wrist study's separate-latent is the factorial's separate-rgb (same switches, same cache);
+    # main-only has no factorial counterpart and is left out, and both facts are recorded.
+    assert merged["plan"]["study"] == "factorial"
+    assert [(r["arm"], r["seed"]) for r in merged["runs"]] == [("separate-rgb", 0), ("separate-mask", 0)]
+    assert merged["plan"]["renamed_arms"] == ["wrist:separate-latent = separate-rgb"]
+    assert merged["plan"]["dropped_arms"] == ["wrist:main-only"]
+    assert [(o["lower"], o["higher"]) for o in merged["orderings"]] == [("separate-rgb", "separate-mask")]
+    assert "Left out (no arm of this study has their switches): `wrist:main-only`" in capsys.readouterr().out
+    # A different model under the same switches (another teacher, say) is still refused.
+    wrist["plan"]["arms"][0]["cache"] = "another"
+    (tmp_path / "w" / "study.json").write_text(json.dumps(wrist))
+    fact["runs"] = []
+    fact["plan"]["arms"].append({**merged["plan"]["arms"][0]})  # separate-rgb with its true cache
+    (tmp_path / "f" / "study.json").write_text(json.dumps(fact))
+    assert cli(["study", "report", str(tmp_path / "f"), str(tmp_path / "w"), "--merge"]) == 2
+    assert "arm 'separate-rgb' is another model there" in capsys.readouterr().err

@@ -89,6 +89,15 @@ def newcombe_diff(k1: int, n1: int, k2: int, n2: int) -> tuple[float, float, flo
     return d, d - math.sqrt((p1 - l1) ** 2 + (u2 - p2) ** 2), d + math.sqrt((u1 - p1) ** 2 + (p2 - l2) ** 2)
 
 
+def combine_task_differences(parts: list[tuple[float, float, float]]) -> tuple[float, tuple[float, float]]:
+    """Per-task (diff, low, high) -> (mean diff, (low, high)): the mean of the task differences with
+    the half-widths added in quadrature (tasks are independent episodes)."""
+    d = statistics.fmean(p[0] for p in parts)
+    lo = d - math.sqrt(sum((p[0] - p[1]) ** 2 for p in parts)) / len(parts)
+    hi = d + math.sqrt(sum((p[2] - p[0]) ** 2 for p in parts)) / len(parts)
+    return d, (lo, hi)
+
+
 def compare(models: list[tuple[str, str]]) -> dict:
     if len(models) < 1:
         raise CompareError("give at least one --model NAME=GLOB")
@@ -106,9 +115,7 @@ def compare(models: list[tuple[str, str]]) -> dict:
         parts = [newcombe_diff(table[first]["tasks"][t]["successes"], table[first]["tasks"][t]["episodes"],
                                table[name]["tasks"][t]["successes"], table[name]["tasks"][t]["episodes"])
                  for t in tasks]
-        d = statistics.fmean(p[0] for p in parts)
-        lo = d - math.sqrt(sum((p[0] - p[1]) ** 2 for p in parts)) / len(parts)
-        hi = d + math.sqrt(sum((p[2] - p[0]) ** 2 for p in parts)) / len(parts)
+        d, (lo, hi) = combine_task_differences(parts)
         diffs[f"{first} - {name}"] = {"mean_diff": d, "ci95": [lo, hi], "separated": lo > 0 or hi < 0,
                                       "per_task": {t: {"diff": p[0], "ci95": [p[1], p[2]]} for t, p in zip(tasks, parts)}}
     return {"suite": suite, "setting": setting, "tasks": tasks,

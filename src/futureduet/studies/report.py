@@ -1,6 +1,8 @@
 """Study tables and figure: per arm, success per task and overall (mean ± sd over seeds), with a
 95% interval of the overall success over all evaluation episodes (Wilson score interval on the
-pooled episodes: it covers evaluation noise, not seed-to-seed variance, which the sd shows)."""
+pooled episodes: it covers evaluation noise, not seed-to-seed variance, which the sd shows), the
+paper's number beside it, and each ordering the paper claims measured as a difference with its
+interval (Newcombe per task, combined, as `futureduet eval compare`)."""
 
 from __future__ import annotations
 
@@ -37,6 +39,74 @@ def summarize_runs(runs: list[dict], arms: list[str], tasks: list[str], episodes
     return out
 
 
+def _task_counts(runs: list[dict], arm: str, tasks: list[str], episodes_per_task: int | None) -> dict | None:
+    """(successes, episodes) per task over all of an arm's seeds; None if the arm has no run."""
+    rs = [r for r in runs if r["arm"] == arm]
+    if not rs:
+        return None
+    out = {}
+    for t in tasks:
+        n = [r.get("episodes_per_task", episodes_per_task or 0) for r in rs if t in r["tasks"]]
+        k = sum(round(r["tasks"][t] * m) for r, m in zip((r for r in rs if t in r["tasks"]), n))
+        out[t] = (k, sum(n))
+    return out
+
+
+def paper_orderings(plan: dict, runs: list[dict]) -> list[dict]:
+    """Each ordering the paper claims for this study, (lower, higher), measured on the training
+    seeds both arms ran: the difference of mean success over tasks (higher - lower) with its 95%
+    interval, the paper's difference, and a verdict. Episodes pool over those seeds, so the interval
+    is evaluation noise; seed-to-seed spread is in the table's sd."""
+    from futureduet.eval.compare import combine_task_differences, newcombe_diff
+    from futureduet.studies.specs import get_study
+
+    spec = get_study(plan["study"])
+    tasks = plan["tasks"]
+    out = []
+    for lo_arm, hi_arm in spec.orderings:
+        seeds = sorted({r["seed"] for r in runs if r["arm"] == lo_arm} & {r["seed"] for r in runs if r["arm"] == hi_arm})
+        if not seeds:
+            continue
+        matched = [r for r in runs if r["seed"] in seeds]
+        lo, hi = (_task_counts(matched, a, tasks, plan.get("eval_episodes_per_task")) for a in (lo_arm, hi_arm))
+        parts = [newcombe_diff(*hi[t], *lo[t]) for t in tasks if hi[t][1] and lo[t][1]]
+        if not parts:
+            continue
+        d, ci = combine_task_differences(parts)
+        paper = (spec.arm(hi_arm).paper - spec.arm(lo_arm).paper
+                 if spec.arm(hi_arm).paper is not None and spec.arm(lo_arm).paper is not None else None)
+        if ci[0] > 0:
+            verdict = "reproduces (separated)"
+        elif ci[1] < 0:
+            verdict = "reversed (separated)"
+        else:
+            verdict = ("same direction, not separated" if d > 0 else
+                       "reversed, not separated" if d < 0 else "no difference")
+        out.append({"lower": lo_arm, "higher": hi_arm, "diff": d, "ci95": list(ci), "paper_diff": paper,
+                    "verdict": verdict, "seeds": seeds})
+    return out
+
+
+def _orderings_markdown(plan: dict, rows: list[dict]) -> list[str]:
+    if not rows:
+        return []
+    from futureduet.studies.specs import get_study
+
+    src = get_study(plan["study"]).paper_source
+    intro = (f"The paper's orderings ({src}), measured: higher arm minus lower arm, mean success over tasks, "
+             "on the training seeds both arms ran, 95% interval (Newcombe per task, combined; episodes pooled "
+             "over those seeds: evaluation noise, not seed-to-seed spread).")
+    lines = ["", intro, "",
+             "| paper claims | ours, points [95% CI] | paper, points | training seeds (both arms) | verdict |",
+             "|---|---:|---:|---|---|"]
+    for r in rows:
+        paper = "-" if r["paper_diff"] is None else f"{r['paper_diff']:+.1f}"
+        lines.append(f"| `{r['lower']}` < `{r['higher']}` | {100 * r['diff']:+.1f} "
+                     f"[{100 * r['ci95'][0]:+.1f}, {100 * r['ci95'][1]:+.1f}] | {paper} | "
+                     f"{', '.join(map(str, r['seeds']))} | {r['verdict']} |")
+    return lines
+
+
 def _fmt(s: dict) -> str:
     if not s["n"]:
         return "-"
@@ -51,21 +121,36 @@ def markdown(result: dict) -> str:
              f"{plan['eval_seeds'][1]} (the same for every arm). Success rate in % (mean ± sd over seeds).")
     lines = [f"# Study `{plan['study']}` on `{plan['suite']}` ({plan['setting']})", "", plan["description"], "",
              setup, "",
-             "| arm | " + " | ".join(tasks) + " | overall | 95% interval (episodes) | seeds | deployed params | infer ms |",
-             "|---|" + "---:|" * (len(tasks) + 5)]
+             "| arm | " + " | ".join(tasks) + " | overall | 95% interval (episodes) | seeds | paper | deployed params"
+             " | infer ms |",
+             "|---|" + "---:|" * (len(tasks) + 6)]
     desc = {a["name"]: a["description"] for a in plan["arms"]}
+    paper = _paper_numbers(plan["study"])
     for arm, s in summ.items():
         lines.append(f"| `{arm}` | " + " | ".join(_fmt(s["tasks"][t]) for t in tasks)
                      + f" | **{_fmt(s['overall'])}** | {_ci(s)} | {s['overall']['n']}"
+                     + f" | {paper.get(arm, '-')}"
                      + f" | {s['deployed_params'] / 1e6:.2f} M"
                      + f" | {s['infer_ms']:.0f} |")
+    lines += _orderings_markdown(plan, result.get("orderings") or paper_orderings(plan, result["runs"]))
     lines += ["", "Arms:", ""] + [f"- `{k}`: {v}" for k, v in desc.items()]
+    for key, label in (("renamed_arms", "Runs of another study's arm with the same switches"),
+                       ("dropped_arms", "Left out (no arm of this study has their switches)")):
+        if plan.get(key):
+            lines += ["", f"{label}: " + ", ".join(f"`{w}`" for w in plan[key]) + "."]
     if plan.get("merged_from"):
         lines += ["", "Merged from: " + ", ".join(f"`{w}`" for w in plan["merged_from"]) + "."]
     note = ("infer ms: median CPU latency of one `Policy.infer` (batch 1, one thread) on this machine; "
             "use `futureduet bench latency` for the benchmark.")
     lines += ["", note, ""]
     return "\n".join(lines)
+
+
+def _paper_numbers(study: str) -> dict:
+    from futureduet.studies.specs import get_study
+
+    src = get_study(study).paper_source
+    return {a.name: f"{a.paper:.1f} ({src})" for a in get_study(study).arms if a.paper is not None}
 
 
 def _ci(s: dict) -> str:
@@ -91,8 +176,32 @@ def regenerate(result: dict, where: str = "study.json") -> str:
 
 
 # Plan fields that decide what a run's numbers mean: study.json files merge only where they agree.
-_MUST_AGREE = ("study", "suite", "setting", "tasks", "preset", "train_steps", "batch_size",
+_MUST_AGREE = ("suite", "setting", "tasks", "preset", "train_steps", "batch_size",
                "eval_episodes_per_task", "eval_seeds")
+
+
+def _switches(arm: dict) -> tuple:
+    return (arm["pathway"], arm["wrist_target"], tuple(arm["main_targets"]), arm.get("wrist_encoder", "online"))
+
+
+def _into_study(result: dict, where: str, study: str) -> tuple[dict, list[str], list[str]]:
+    """A study.json of another study, as runs of `study`: each arm whose switches equal an arm of
+    `study` (the same model: e.g. the wrist study's `separate-latent` is the factorial's
+    `separate-rgb`) is renamed to it; the others are dropped. Returns (result, renamed, dropped)."""
+    from futureduet.studies.specs import get_study
+
+    spec, theirs = get_study(study), result["plan"]["study"]
+    names, arms, renamed, dropped = {}, [], [], []
+    for a in result["plan"]["arms"]:
+        mine = spec.arm_with_switches(_switches(a))
+        if mine is None:
+            dropped.append(f"{theirs}:{a['name']}")
+            continue
+        names[a["name"]] = mine.name
+        arms.append({**a, "name": mine.name, "description": mine.description})
+        renamed.append(f"{theirs}:{a['name']} = {mine.name}")
+    runs = [{**r, "arm": names[r["arm"]]} for r in result["runs"] if r["arm"] in names]
+    return {**result, "plan": {**result["plan"], "study": study, "arms": arms}, "runs": runs}, renamed, dropped
 # Per-invocation fields (speed switches, the cost model, the budget): dropped from a merged plan.
 _PER_RUN = ("compile_eval", "eval_batch", "parallel", "estimate_hours", "cost_model", "budget", "trainings", "teacher")
 
@@ -103,7 +212,8 @@ def merge(results: list[tuple[dict, str]]) -> dict:
     Refuses files whose setup differs (any of `_MUST_AGREE`), an arm whose model differs between
     files (its cache fingerprint covers the model config and the teacher path), and an (arm, seed)
     that two files report with different numbers; the same (arm, seed) reported twice identically
-    (a resumed job) is kept once."""
+    (a resumed job) is kept once. A file of another study contributes the arms whose switches equal
+    one of the first file's study (renamed to it); its other arms are left out, and both are listed."""
     from futureduet.studies.specs import get_study
 
     if not results:
@@ -112,6 +222,15 @@ def merge(results: list[tuple[dict, str]]) -> dict:
         _require_study(result, where)
     first, first_where = results[0]
     base = first["plan"]
+    renamed, dropped = [], []
+    converted = []
+    for result, where in results:
+        if result["plan"]["study"] != base["study"]:
+            result, r_, d_ = _into_study(result, where, base["study"])
+            renamed += r_
+            dropped += d_
+        converted.append((result, where))
+    results = converted
     arms: dict[str, dict] = {}
     runs: dict[tuple[str, int], tuple[dict, str]] = {}
     for result, where in results:
@@ -142,9 +261,13 @@ def merge(results: list[tuple[dict, str]]) -> dict:
     plan = {k: v for k, v in base.items() if k not in _PER_RUN}
     plan.update(arms=[arms[n] for n in names], seeds=sorted({s for _, s in runs}),
                 merged_from=[w for r, where in results for w in (r["plan"].get("merged_from") or [where])])
+    for key, new in (("renamed_arms", renamed), ("dropped_arms", dropped)):
+        kept = list(dict.fromkeys([*(plan.get(key) or []), *new]))
+        if kept:
+            plan[key] = kept
     rows = [runs[k][0] for k in sorted(runs, key=lambda k: (names.index(k[0]), k[1]))]
     summary = summarize_runs(rows, names, plan["tasks"], plan.get("eval_episodes_per_task"))
-    return {"plan": plan, "runs": rows, "summary": summary}
+    return {"plan": plan, "runs": rows, "summary": summary, "orderings": paper_orderings(plan, rows)}
 
 
 def write_report(result: dict, root: Path) -> None:
@@ -168,6 +291,15 @@ def write_report(result: dict, root: Path) -> None:
     for i, a in enumerate(arms):
         n = summ[a]["overall"]["n"]
         ax.text(i, 2, f"{n} seed{'s' * (n != 1)}", ha="center", fontsize=7, color="white")
+    from futureduet.studies.specs import get_study
+
+    spec = get_study(result["plan"]["study"])
+    paper = [(i, spec.arm(a).paper) for i, a in enumerate(arms)
+             if a in {x.name for x in spec.arms} and spec.arm(a).paper is not None]
+    if paper:  # the paper's number as a black tick on each bar (RoboTwin: a reference, not a target)
+        ax.scatter([i for i, _ in paper], [v for _, v in paper], marker="_", s=300, color="black", zorder=3,
+                   label=f"paper ({spec.paper_source}, RoboTwin)")
+        ax.legend(fontsize=7, loc="upper right")
     ax.set_xticks(range(len(arms)), arms, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("success (%), 95% interval")
     ax.set_ylim(0, 100)

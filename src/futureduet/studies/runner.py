@@ -360,12 +360,13 @@ class Study:
         return str(out)
 
     def write(self, plan: dict, rows: dict) -> dict:
-        from futureduet.studies.report import summarize_runs, write_report
+        from futureduet.studies.report import paper_orderings, summarize_runs, write_report
 
         order = {a.name: i for i, a in enumerate(self.arms)}
         runs = [rows[k] for k in sorted(rows, key=lambda k: (order[k[0]], k[1]))]
         result = {"plan": plan, "runs": runs,
-                  "summary": summarize_runs(runs, [a.name for a in self.arms], self.tasks, self.cfg.eval_episodes)}
+                  "summary": summarize_runs(runs, [a.name for a in self.arms], self.tasks, self.cfg.eval_episodes),
+                  "orderings": paper_orderings(plan, runs)}
         tmp = self.root / "study.json.tmp"
         tmp.write_text(json.dumps(result, indent=2))
         os.replace(tmp, self.root / "study.json")

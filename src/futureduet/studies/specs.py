@@ -17,6 +17,11 @@ class Arm:
     wrist_target: str
     main_targets: tuple[str, ...]
     wrist_encoder: str = "online"
+    paper: float | None = None  # the paper's mean success (%) for this arm (RoboTwin 2.0, randomized)
+
+    def switches(self) -> tuple:
+        """What makes the model: two arms (of any study) with equal switches train the same model."""
+        return (self.pathway, self.wrist_target, tuple(self.main_targets), self.wrist_encoder)
 
     def config(self, preset: str):
         return variant(get_config(preset), pathway=self.pathway, wrist_target=self.wrist_target,
@@ -32,6 +37,12 @@ class StudySpec:
     # `--budget-hours` drops arms in this order when even one seed does not fit: the main
     # comparison's two ends are kept longest.
     drop_order: tuple[str, ...] = ()
+    # The paper's claims as (lower, higher) arm pairs; `study report` measures each one.
+    orderings: tuple[tuple[str, str], ...] = ()
+    paper_source: str = ""
+
+    def arm_with_switches(self, switches: tuple) -> Arm | None:
+        return next((a for a in self.arms if a.switches() == switches), None)
 
     def arm(self, name: str) -> Arm:
         for a in self.arms:
@@ -49,19 +60,30 @@ WRIST = StudySpec(
     "wrist",
     "wrist-pathway study (RGB-only main view): access, separation, future target, heavy encoder",
     (
-        Arm("main-only", "no wrist views (main camera only)", "none", "none", RGB),
-        Arm("unified", "wrist views tiled into the VideoDiT image, future RGB on all tiles (Fast-WAM)", "unified", "rgb", RGB),
-        Arm("separate", "separate lightweight wrist pathway, no wrist future target", "separate", "none", RGB),
-        Arm("separate-rgb", "separate pathway + future wrist RGB (training-only predictor)", "separate", "rgb", RGB),
-        Arm("separate-latent", "separate pathway + future teacher latents (FutureDuet's wrist side)", "separate", "latent", RGB),
+        Arm("main-only", "no wrist views (main camera only)", "none", "none", RGB, paper=34.3),
+        Arm("unified", "wrist views tiled into the VideoDiT image, future RGB on all tiles (Fast-WAM)", "unified", "rgb",
+            RGB, paper=55.8),
+        Arm("separate", "separate lightweight wrist pathway, no wrist future target", "separate", "none", RGB,
+            paper=60.9),
+        Arm("separate-rgb", "separate pathway + future wrist RGB (training-only predictor)", "separate", "rgb", RGB,
+            paper=64.1),
+        Arm("separate-latent", "separate pathway + future teacher latents (FutureDuet's wrist side)", "separate",
+            "latent", RGB, paper=69.7),
         Arm("heavy-encoder", "the frozen teacher deployed as the wrist encoder, no wrist future target", "separate",
-            "none", RGB, wrist_encoder="teacher"),
+            "none", RGB, wrist_encoder="teacher", paper=63.2),
     ),
     drop_order=("heavy-encoder", "separate-rgb", "separate", "unified"),
+    # Sec. "Why use a separate wrist pathway?": each step of Fig. 4, the headline, and the heavy encoder.
+    orderings=(("main-only", "unified"), ("unified", "separate"), ("separate", "separate-rgb"),
+               ("separate-rgb", "separate-latent"), ("main-only", "separate-latent"),
+               ("heavy-encoder", "separate-latent")),
+    paper_source="Fig. 4",
 )
 
 _MAIN = (("rgb", RGB), ("mask", ("rgb", "mask")), ("skeleton", ("rgb", "skeleton")),
          ("mask+skeleton", ("rgb", "mask", "skeleton")))
+# Tab. "Factorial study", Avg. column.
+_TAB3 = {"unified": (71.0, 72.5, 72.7, 73.5), "separate": (76.0, 77.8, 77.5, 80.3)}
 
 # Paper Tab. "Factorial study": four main-view target sets x {unified future-RGB, separate
 # future-latent} wrist pathways.
@@ -70,11 +92,19 @@ FACTORIAL = StudySpec(
     "main-view targets {rgb, +mask, +skeleton, +both} x wrist pathway {unified RGB, separate latent}",
     tuple(
         Arm(f"{wrist}-{name}", f"main targets {'+'.join(t)}, {wrist} wrist pathway",
-            "unified" if wrist == "unified" else "separate", "rgb" if wrist == "unified" else "latent", t)
-        for wrist in ("unified", "separate") for name, t in _MAIN
+            "unified" if wrist == "unified" else "separate", "rgb" if wrist == "unified" else "latent", t,
+            paper=_TAB3[wrist][i])
+        for wrist in ("unified", "separate") for i, (name, t) in enumerate(_MAIN)
     ),
     drop_order=("unified-skeleton", "unified-mask", "separate-skeleton", "separate-mask", "unified-mask+skeleton",
                 "unified-rgb"),
+    # Each target adds under each pathway, both add most, and the separate pathway is ahead at
+    # every target set.
+    orderings=tuple((f"{w}-{lo}", f"{w}-{hi}") for w in ("unified", "separate")
+                    for lo, hi in (("rgb", "mask"), ("rgb", "skeleton"), ("rgb", "mask+skeleton"),
+                                   ("mask", "mask+skeleton"), ("skeleton", "mask+skeleton")))
+              + tuple((f"unified-{name}", f"separate-{name}") for name, _ in _MAIN),
+    paper_source="Tab. 3",
 )
 
 STUDIES = {s.name: s for s in (WRIST, FACTORIAL)}
