@@ -46,9 +46,10 @@ def _task_counts(runs: list[dict], arm: str, tasks: list[str], episodes_per_task
         return None
     out = {}
     for t in tasks:
-        n = [r.get("episodes_per_task", episodes_per_task or 0) for r in rs if t in r["tasks"]]
-        k = sum(round(r["tasks"][t] * m) for r, m in zip((r for r in rs if t in r["tasks"]), n))
-        out[t] = (k, sum(n))
+        have = [r for r in rs if t in r["tasks"]]
+        n = [r.get("episodes_per_task", episodes_per_task or 0) for r in have]
+        # A run stores success fractions of whole episode counts, so rounding recovers the count.
+        out[t] = (sum(round(r["tasks"][t] * m) for r, m in zip(have, n)), sum(n))
     return out
 
 
