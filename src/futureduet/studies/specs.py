@@ -73,9 +73,10 @@ WRIST = StudySpec(
             "none", RGB, wrist_encoder="teacher", paper=63.2),
     ),
     drop_order=("heavy-encoder", "separate-rgb", "separate", "unified"),
-    # Sec. "Why use a separate wrist pathway?": each step of Fig. 4, the headline, and the heavy encoder.
+    # Sec. "Why use a separate wrist pathway?": each step of Fig. 4, main only and the unified pathway
+    # (Fast-WAM) against separate + latents, and the heavy encoder.
     orderings=(("main-only", "unified"), ("unified", "separate"), ("separate", "separate-rgb"),
-               ("separate-rgb", "separate-latent"), ("main-only", "separate-latent"),
+               ("separate-rgb", "separate-latent"), ("main-only", "separate-latent"), ("unified", "separate-latent"),
                ("heavy-encoder", "separate-latent")),
     paper_source="Fig. 4",
 )
