@@ -337,13 +337,14 @@ def test_study_report_measures_the_papers_orderings_on_matched_seeds(tmp_path, c
     assert headline["diff"] == pytest.approx(0.375) == pytest.approx(d) and headline["ci95"] == pytest.approx(list(ci))
     assert headline["paper_diff"] == pytest.approx(69.7 - 34.3) and headline["seeds"] == [0, 1]
     assert headline["verdict"] == ("reproduces (separated)" if ci[0] > 0 else "same direction, not separated")
+    assert headline["per_seed"] == pytest.approx([0.5, 0.25])  # seed 0: 0.625 - 0.125, seed 1: 0.5 - 0.25
     heavy = got[("heavy-encoder", "separate-latent")]  # matched on seed 0 only: 4/4 vs 4/4, 1/4 vs 2/4
     assert heavy["seeds"] == [0] and heavy["diff"] == pytest.approx(-0.125)
     assert heavy["verdict"] == "reversed, not separated"
     (tmp_path / "study.json").write_text(json.dumps(result))
     assert cli(["study", "report", str(tmp_path)]) == 0
     text = capsys.readouterr().out
-    assert "| `main-only` < `separate-latent` | +37.5" in text and "| +35.4 | 0, 1 |" in text
+    assert "| `main-only` < `separate-latent` | +37.5" in text and "| +35.4 | 0, 1 | +50.0 / +25.0 |" in text
     assert "| 34.3 (Fig. 4) |" in text  # the paper's number beside the arm
 
 

@@ -83,8 +83,11 @@ def paper_orderings(plan: dict, runs: list[dict]) -> list[dict]:
         else:
             verdict = ("same direction, not separated" if d > 0 else
                        "reversed, not separated" if d < 0 else "no difference")
+        # Per training seed: does the sign hold in each seed, or does one seed carry the mean?
+        success = {(r["arm"], r["seed"]): r["mean_success"] for r in matched}
+        per_seed = [success[hi_arm, s] - success[lo_arm, s] for s in seeds]
         out.append({"lower": lo_arm, "higher": hi_arm, "diff": d, "ci95": list(ci), "paper_diff": paper,
-                    "verdict": verdict, "seeds": seeds})
+                    "verdict": verdict, "seeds": seeds, "per_seed": per_seed})
     return out
 
 
@@ -98,13 +101,14 @@ def _orderings_markdown(plan: dict, rows: list[dict]) -> list[str]:
              "on the training seeds both arms ran, 95% interval (Newcombe per task, combined; episodes pooled "
              "over those seeds: evaluation noise, not seed-to-seed spread).")
     lines = ["", intro, "",
-             "| paper claims | ours, points [95% CI] | paper, points | training seeds (both arms) | verdict |",
-             "|---|---:|---:|---|---|"]
+             "| paper claims | ours, points [95% CI] | paper, points | training seeds (both arms) | per seed | verdict |",
+             "|---|---:|---:|---|---|---|"]
     for r in rows:
         paper = "-" if r["paper_diff"] is None else f"{r['paper_diff']:+.1f}"
         lines.append(f"| `{r['lower']}` < `{r['higher']}` | {100 * r['diff']:+.1f} "
                      f"[{100 * r['ci95'][0]:+.1f}, {100 * r['ci95'][1]:+.1f}] | {paper} | "
-                     f"{', '.join(map(str, r['seeds']))} | {r['verdict']} |")
+                     f"{', '.join(map(str, r['seeds']))} | "
+                     + " / ".join(f"{100 * x:+.1f}" for x in r.get("per_seed", [])) + f" | {r['verdict']} |")
     return lines
 
 
