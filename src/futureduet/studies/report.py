@@ -189,7 +189,7 @@ def _switches(arm: dict) -> tuple:
     return (arm["pathway"], arm["wrist_target"], tuple(arm["main_targets"]), arm.get("wrist_encoder", "online"))
 
 
-def _into_study(result: dict, where: str, study: str) -> tuple[dict, list[str], list[str]]:
+def _into_study(result: dict, study: str) -> tuple[dict, list[str], list[str]]:
     """A study.json of another study, as runs of `study`: each arm whose switches equal an arm of
     `study` (the same model: e.g. the wrist study's `separate-latent` is the factorial's
     `separate-rgb`) is renamed to it; the others are dropped. Returns (result, renamed, dropped)."""
@@ -207,6 +207,8 @@ def _into_study(result: dict, where: str, study: str) -> tuple[dict, list[str], 
         renamed.append(f"{theirs}:{a['name']} = {mine.name}")
     runs = [{**r, "arm": names[r["arm"]]} for r in result["runs"] if r["arm"] in names]
     return {**result, "plan": {**result["plan"], "study": study, "arms": arms}, "runs": runs}, renamed, dropped
+
+
 # Per-invocation fields (speed switches, the cost model, the budget): dropped from a merged plan.
 _PER_RUN = ("compile_eval", "eval_batch", "parallel", "estimate_hours", "cost_model", "budget", "trainings", "teacher")
 
@@ -231,7 +233,7 @@ def merge(results: list[tuple[dict, str]]) -> dict:
     converted = []
     for result, where in results:
         if result["plan"]["study"] != base["study"]:
-            result, r_, d_ = _into_study(result, where, base["study"])
+            result, r_, d_ = _into_study(result, base["study"])
             renamed += r_
             dropped += d_
         converted.append((result, where))
