@@ -39,11 +39,9 @@ def summarize_runs(runs: list[dict], arms: list[str], tasks: list[str], episodes
     return out
 
 
-def _task_counts(runs: list[dict], arm: str, tasks: list[str], episodes_per_task: int | None) -> dict | None:
-    """(successes, episodes) per task over all of an arm's seeds; None if the arm has no run."""
+def _task_counts(runs: list[dict], arm: str, tasks: list[str], episodes_per_task: int | None) -> dict:
+    """(successes, episodes) per task over all of an arm's runs."""
     rs = [r for r in runs if r["arm"] == arm]
-    if not rs:
-        return None
     out = {}
     for t in tasks:
         have = [r for r in rs if t in r["tasks"]]
@@ -154,8 +152,8 @@ def markdown(result: dict) -> str:
 def _paper_numbers(study: str) -> dict:
     from futureduet.studies.specs import get_study
 
-    src = get_study(study).paper_source
-    return {a.name: f"{a.paper:.1f} ({src})" for a in get_study(study).arms if a.paper is not None}
+    spec = get_study(study)
+    return {a.name: f"{a.paper:.1f} ({spec.paper_source})" for a in spec.arms if a.paper is not None}
 
 
 def _ci(s: dict) -> str:
