@@ -149,6 +149,13 @@ def _fake_result(tmp_path):
     return {"plan": plan, "runs": runs, "summary": summarize_runs(runs, ["main-only", "separate"], s.tasks)}
 
 
+def _write_studies(root, **results):
+    """Each result as root/<name>/study.json."""
+    for name, result in results.items():
+        (root / name).mkdir()
+        (root / name / "study.json").write_text(json.dumps(result))
+
+
 def test_study_report_regenerates_the_table_from_study_json(tmp_path, capsys):
     from futureduet.eval.stats import wilson_interval
     from futureduet.studies.report import markdown
@@ -175,9 +182,7 @@ def test_study_report_merges_runs_of_one_study_and_refuses_mismatches(tmp_path, 
     b["runs"] = [r for r in full["runs"] if r["arm"] == "separate"]  # both seeds of one arm, seed 0 again
     b["plan"]["arms"] = [x for x in full["plan"]["arms"] if x["name"] == "separate"]
     b["plan"]["compile_eval"] = True  # a speed switch: no obstacle
-    for name, result in (("a", a), ("b", b)):
-        (tmp_path / name).mkdir()
-        (tmp_path / name / "study.json").write_text(json.dumps(result))
+    _write_studies(tmp_path, a=a, b=b)
     save = tmp_path / "merged"
     assert cli(["study", "report", str(tmp_path / "a"), str(tmp_path / "b"), "--merge", "--save", str(save)]) == 0
     merged = json.loads((save / "study.json").read_text())
@@ -352,9 +357,7 @@ def test_study_report_merges_another_studys_arm_with_the_same_switches(tmp_path,
     fact = _study_json(tmp_path, "factorial", [("separate-mask", 0, {"drawer-close": 0.5, "push": 0.0})])
     wrist = _study_json(tmp_path, "wrist", [("separate-latent", 0, {"drawer-close": 0.75, "push": 0.25}),
                                             ("main-only", 0, {"drawer-close": 0.25, "push": 0.0})])
-    for name, result in (("f", fact), ("w", wrist)):
-        (tmp_path / name).mkdir()
-        (tmp_path / name / "study.json").write_text(json.dumps(result))
+    _write_studies(tmp_path, f=fact, w=wrist)
     save = tmp_path / "merged"
     assert cli(["study", "report", str(tmp_path / "f"), str(tmp_path / "w"), "--merge", "--save", str(save)]) == 0
     merged = json.loads((save / "study.json").read_text())
