@@ -16,12 +16,12 @@ refused with the new spelling of what was asked.
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 from typing import TypeVar
 
 from futureduet.configs.presets import get_config
 from futureduet.configs.schema import ConfigError, FutureDuetConfig
+from futureduet.json_files import read_json_object
 
 T = TypeVar("T")
 
@@ -33,11 +33,7 @@ def load_config(name_or_path: str) -> FutureDuetConfig:
         f = p / "config.json" if p.is_dir() else p
         if not f.is_file():
             raise ConfigError(f"config file {f} not found")
-        try:
-            data = json.loads(f.read_text())
-        except json.JSONDecodeError as e:
-            raise ConfigError(f"{f} is not valid JSON ({e})") from None
-        return FutureDuetConfig.from_dict(data).validate()
+        return FutureDuetConfig.from_dict(read_json_object(f, ConfigError)).validate()
     return get_config(name_or_path)
 
 

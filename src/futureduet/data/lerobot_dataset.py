@@ -28,6 +28,7 @@ import numpy as np
 
 from futureduet.data.errors import DataError
 from futureduet.data.video import FrameCache, decode_frames
+from futureduet.json_files import read_json_object
 
 SUPPORTED_VERSIONS = ("v2.1", "v3.0")
 
@@ -86,10 +87,7 @@ class LeRobotDataset:
         info_path = self.root / "meta" / "info.json"
         if not info_path.is_file():
             raise DataError("not a LeRobot dataset: meta/info.json is missing", file=info_path)
-        try:
-            self.info = json.loads(info_path.read_text())
-        except json.JSONDecodeError as e:
-            raise DataError(f"invalid JSON ({e})", file=info_path) from None
+        self.info = read_json_object(info_path, lambda m: DataError(m, file=info_path), what="meta/info.json")
         self.version = str(self.info.get("codebase_version", ""))
         if self.version not in SUPPORTED_VERSIONS:
             raise DataError(

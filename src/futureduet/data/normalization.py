@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from futureduet.json_files import read_json_object
+
 MODES = ("zscore", "minmax", "identity")
 EPS = 1e-6
 FIELDS = ("mode", "mean", "std", "min", "max")
@@ -208,10 +210,7 @@ class Normalizer:
             path = next((c for c in cands if c.is_file()), cands[0])
         if not path.is_file():
             raise FileNotFoundError(f"no normalisation statistics at {path} (run `futureduet data stats DATASET`)")
-        try:
-            data = json.loads(path.read_text())
-        except json.JSONDecodeError as e:
-            raise NormStatsError(f"{path}: not valid JSON ({e})") from None
+        data = read_json_object(path, NormStatsError)
         try:
             return cls.from_dict(data)
         except NormStatsError as e:

@@ -30,6 +30,7 @@ import sys
 from pathlib import Path
 
 from futureduet.eval.stats import wilson_interval
+from futureduet.json_files import read_json_object
 
 
 class CompareError(ValueError):
@@ -43,11 +44,8 @@ def load_results(pattern: str) -> list[tuple[str, dict]]:
     for d in dirs:
         f = Path(d) / "results.json" if Path(d).is_dir() else Path(d)
         if f.is_file():
-            try:
-                r = json.loads(f.read_text())
-            except json.JSONDecodeError as e:
-                raise CompareError(f"{f} is not valid JSON ({e})") from None
-            if not isinstance(r, dict) or not {"suite", "setting", "tasks", "mean_success"} <= set(r):
+            r = read_json_object(f, CompareError)
+            if not {"suite", "setting", "tasks", "mean_success"} <= set(r):
                 raise CompareError(f"{f} is not an `eval sim` results.json (needs suite, setting, tasks, mean_success)")
             out.append((str(f.parent), r))
     if not out:

@@ -35,6 +35,7 @@ import numpy as np
 from futureduet.client import ActionChunkBroker, replan_steps_from
 from futureduet.client.broker import check_temporal_ensemble
 from futureduet.eval.stats import rate_summary
+from futureduet.json_files import read_json_object
 from futureduet.sim.suites import EVAL_SEED_BASE, SuiteSpec, get_suite, resolve_run
 
 _CACHE: dict = {}
@@ -300,11 +301,8 @@ def seeds_from_results(path: str | Path, suite: str, tasks: list[str] | None) ->
         path = path / "results.json"
     if not path.is_file():
         raise FileNotFoundError(f"--seeds-from {path}: no such results.json")
-    try:
-        other = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise ValueError(f"--seeds-from {path}: not a JSON file ({e})") from None
-    if not isinstance(other, dict) or "suite" not in other or "tasks" not in other:
+    other = read_json_object(path, lambda m: ValueError(f"--seeds-from: {m}"))
+    if "suite" not in other or "tasks" not in other:
         raise ValueError(f"--seeds-from {path}: not an `eval sim` results.json (no 'suite' / 'tasks')")
     if other["suite"] != suite:
         raise ValueError(f"--seeds-from {path} evaluated suite '{other['suite']}', this run asks for '{suite}'")

@@ -15,21 +15,18 @@ cell's difference with its 95% interval, the zero line, separated cells filled).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from futureduet.eval.compare import CompareError, labelled_arg, run_command
+from futureduet.json_files import read_json_object
 
 
 def _load(label: str, path: str) -> dict:
     f = Path(path) / "compare.json" if Path(path).is_dir() else Path(path)
     if not f.is_file():
         raise CompareError(f"--cell {label}: {path} holds no compare.json (an `eval compare --out` directory)")
-    try:
-        c = json.loads(f.read_text())
-    except json.JSONDecodeError as e:
-        raise CompareError(f"--cell {label}: {f} is not valid JSON ({e})") from None
-    if not isinstance(c, dict) or not {"suite", "setting", "models", "differences"} <= set(c):
+    c = read_json_object(f, lambda m: CompareError(f"--cell {label}: {m}"))
+    if not {"suite", "setting", "models", "differences"} <= set(c):
         raise CompareError(f"--cell {label}: {f} is not an `eval compare` compare.json")
     if len(c["differences"]) != 1:
         raise CompareError(f"--cell {label}: {f} compares {len(c['models'])} models; a summary cell needs "

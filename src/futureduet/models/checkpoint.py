@@ -29,24 +29,14 @@ from pathlib import Path
 import torch
 from safetensors.torch import load_file, save_file
 
+from futureduet.json_files import read_json_object
+
 FORMAT, VERSION = "futureduet", 1
 log = logging.getLogger("futureduet.checkpoint")
 
 
 class CheckpointError(ValueError):
     """A checkpoint directory that cannot be loaded; the message names the file and the problem."""
-
-
-def _read_json(path: Path) -> dict:
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint file missing: {path}")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise CheckpointError(f"{path} is not valid JSON: {e}") from None
-    if not isinstance(data, dict):
-        raise CheckpointError(f"{path} must hold a JSON object")
-    return data
 
 
 def _write_json(path: Path, data: dict) -> None:
@@ -64,7 +54,7 @@ def file_sha256(path: Path) -> str:
 
 def record_sha256(directory: Path, names: list[str]) -> None:
     """Add the sha256 of `names` (files of `directory`) to its meta.json (replacing older entries)."""
-    meta = _read_json(directory / "meta.json")
+    meta = read_json_object(directory / "meta.json", CheckpointError)
     sums = dict(meta.get("sha256") or {})
     sums.update({n: file_sha256(directory / n) for n in names})
     meta["sha256"] = sums
@@ -148,13 +138,13 @@ class CheckpointMixin:
         d = Path(directory)
         if not d.is_dir():
             raise CheckpointError(f"checkpoint directory not found: {d}")
-        meta = _read_json(d / "meta.json")
+        meta = read_json_object(d / "meta.json", CheckpointError)
         if meta.get("format") != FORMAT:
             raise CheckpointError(f"{d / 'meta.json'}: not a FutureDuet checkpoint (format={meta.get('format')!r})")
         if meta.get("version") != VERSION:
             raise CheckpointError(f"{d / 'meta.json'}: unsupported checkpoint version {meta.get('version')!r}")
         try:
-            cfg = FutureDuetConfig.from_dict(_read_json(d / "config.json")).validate()
+            cfg = FutureDuetConfig.from_dict(read_json_object(d / "config.json", CheckpointError)).validate()
         except (ConfigError, TypeError) as e:
             raise CheckpointError(f"{d / 'config.json'}: {e}") from None
         model = _build(cls, _without_pretrained_paths(cfg), meta.get("backbone_configs", {}))
@@ -179,7 +169,7 @@ class CheckpointMixin:
 def _read_norm_stats(path: Path) -> dict:
     from futureduet.data.normalization import Normalizer, NormStatsError
 
-    data = _read_json(path)
+    data = read_json_object(path, CheckpointError)
     try:
         Normalizer.from_dict(data)  # the same checks the policy applies (finite, std >= 0, ...)
     except NormStatsError as e:

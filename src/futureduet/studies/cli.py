@@ -11,6 +11,7 @@ import argparse
 import json
 import sys
 
+from futureduet.json_files import read_json_object
 from futureduet.training.recipe import TINY_RECIPE
 
 
@@ -73,10 +74,7 @@ def _report(paths: list[str], out: str | None, merge: bool = False, save: str | 
         f = Path(p) / "study.json" if Path(p).is_dir() else Path(p)
         if not f.is_file():
             raise FileNotFoundError(f"{p}: no study.json there")
-        try:
-            loaded.append((json.loads(f.read_text()), str(f)))
-        except json.JSONDecodeError as e:
-            raise ValueError(f"{f}: not valid JSON ({e})") from e
+        loaded.append((read_json_object(f), str(f)))
     # One merge serves both: the merged table, and the saved study (a merge of one path recomputes its summary).
     merged = report.merge(loaded) if merge or save else None
     parts = [report.regenerate(merged, where="merged")] if merge else [report.regenerate(r, where=w) for r, w in loaded]

@@ -17,7 +17,6 @@ Bimanual robots: list both arms' joints and links; joints not listed are held at
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +24,7 @@ import numpy as np
 import torch
 
 from futureduet.data.errors import DataError
+from futureduet.json_files import read_json_object
 from futureduet.targets.masks import project_points, rasterize_skeleton
 
 
@@ -43,12 +43,7 @@ class RobotDescription:
     @classmethod
     def load(cls, path: str | Path) -> RobotDescription:
         path = Path(path)
-        try:
-            d = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise DataError("robot description file is missing", file=path) from None
-        except json.JSONDecodeError as e:
-            raise DataError(f"robot description is not valid JSON ({e})", file=path) from None
+        d = read_json_object(path, lambda m: DataError(m, file=path), what="robot description")
         need = ["urdf", "joint_names", "state_indices", "links", "edges", "intrinsics", "extrinsics", "image_size"]
         missing = [k for k in need if k not in d]
         if missing:

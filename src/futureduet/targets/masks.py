@@ -28,6 +28,7 @@ import torch.nn.functional as F
 
 from futureduet.data.errors import DataError
 from futureduet.data.transforms import resize_masks
+from futureduet.json_files import read_json_object
 
 
 # ----------------------------------------------------------------------------- skeletons
@@ -140,13 +141,8 @@ def oracle_skeletons(orc: OracleEpisode, length: int, image_hw, map_hw, episode:
 # ----------------------------------------------------------------------------- SAM 3
 def load_vocabulary(path: str | Path) -> dict[str, list[str | None]]:
     """JSON `{"<task string>": ["<object phrase>", "<target phrase or null>"], ...}`."""
-    try:
-        data = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise DataError("SAM 3 vocabulary file is missing", file=path) from None
-    except json.JSONDecodeError as e:
-        raise DataError(f"SAM 3 vocabulary is not valid JSON ({e})", file=path) from None
-    if not isinstance(data, dict) or not all(isinstance(v, list) for v in data.values()):
+    data = read_json_object(path, lambda m: DataError(m, file=path), what="SAM 3 vocabulary")
+    if not all(isinstance(v, list) for v in data.values()):
         raise DataError('vocabulary must map task strings to lists of phrases, e.g. {"open the drawer": ["drawer handle", null]}', file=path)
     return data
 

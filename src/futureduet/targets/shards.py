@@ -26,6 +26,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from futureduet.data.errors import DataError, StaleCacheError
+from futureduet.json_files import read_json_object
 
 FORMAT = "futureduet-cache"
 VERSION = 1
@@ -104,15 +105,7 @@ def write_shard(cache: Path, plan: ShardPlan, tensors: dict[str, torch.Tensor], 
 def read_json(path: Path, what: str) -> dict:
     """The JSON object in `path`; `DataError` naming the file (one line, no traceback for the CLI)
     when it is missing, unreadable, not JSON or not an object: a hand-edited or half-copied cache."""
-    try:
-        obj = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise DataError(f"{what} is missing", file=path) from None
-    except (OSError, ValueError) as e:  # ValueError: JSONDecodeError and UnicodeDecodeError
-        raise DataError(f"{what} is not valid JSON ({e})", file=path) from None
-    if not isinstance(obj, dict):
-        raise DataError(f"{what} is not a JSON object (got {type(obj).__name__})", file=path)
-    return obj
+    return read_json_object(path, lambda m: DataError(m, file=path), what=what)
 
 
 def read_cache_meta(cache: Path) -> dict:
