@@ -68,6 +68,20 @@ def test_tiny_study_runs_end_to_end_and_resumes(quick_demos, tmp_path, capsys):
     stamp = model.stat().st_mtime_ns
     assert cli(args) == 0  # re-running resumes: nothing is retrained
     assert model.stat().st_mtime_ns == stamp
+    # Another command in the same directory (another seed) keeps the earlier commands' runs in the
+    # table; runs made under other conditions (here: fewer training steps) are not counted.
+    i = args.index("--readout-queries")
+    one_more = args[:i] + args[i + 2:]
+    one_more[one_more.index("main-only,separate")] = "main-only"
+    assert cli([*one_more, "--seeds", "1"]) == 0
+    res = json.loads((out / "study.json").read_text())
+    assert [(r["arm"], r["seed"]) for r in res["runs"]] == [("main-only", 0), ("main-only", 1), ("separate", 0)]
+    assert res["plan"]["earlier_runs"] == ["main-only/seed_0", "separate/seed_0"] and res["plan"]["seeds"] == [0, 1]
+    assert res["summary"]["main-only"]["episodes"] == 2 and "| `separate` |" in (out / "study.md").read_text()
+    one_more[one_more.index("--train-steps") + 1] = "3"
+    assert cli([*one_more, "--seeds", "1"]) == 0
+    res = json.loads((out / "study.json").read_text())
+    assert [(r["arm"], r["seed"]) for r in res["runs"]] == [("main-only", 1)] and "earlier_runs" not in res["plan"]
 
 
 def test_bad_study_input_is_named(tmp_path, capsys):

@@ -8,7 +8,8 @@ Layout of OUT (every stage resumes; re-running the same command continues where 
     OUT/arms/<arm>/seed_<s>/      config.json, run/ (training, deployed/), eval/ (results.json),
                                   deployed_cost.json, timings.json, result.json, status.json,
                                   job.log (the job's output when jobs run in parallel)
-    OUT/study.json, study.md, study.png
+    OUT/study.json, study.md, study.png   every finished run in OUT under the same conditions,
+                                          whichever command ran it (`--arms`, `--seeds`)
     OUT/readout/                  with --readout-queries N: `diagnose readout` over the arms
 
 The stages are `futureduet.pipeline`'s, under its one skip/resume rule, so a kill at any point
@@ -202,6 +203,34 @@ class Study:
                               "cut": self.cut or ["nothing"]}
         return plan
 
+    def conditions(self, arm: Arm) -> dict:
+        """What a run's result depends on besides its training seed: kept in its result.json, so a
+        later `study run` in the same directory can tell which earlier runs it may count."""
+        c = self.cfg
+        return {"study": self.spec.name, "suite": self.suite.name, "setting": c.setting, "tasks": self.tasks,
+                "data": str(self.data.resolve()), "train_steps": c.train_steps, "batch_size": c.batch_size,
+                "eval_episodes_per_task": c.eval_episodes, "config": self.arm_config(arm).to_dict()}
+
+    def earlier_runs(self, skip) -> dict[tuple[str, int], dict]:
+        """Finished runs of this study's arms left in OUT by earlier invocations (other `--arms` or
+        `--seeds`) under the same conditions, so one directory filled by several commands, even two
+        at once, has one table. A run from before result.json recorded its conditions is not
+        counted (nothing to check it against); `study report --merge` can still add it."""
+        found = {}
+        for arm in self.spec.arms:
+            want = None
+            for res in sorted((self.root / "arms" / arm.name).glob("seed_*/result.json")):
+                try:
+                    row = json.loads(res.read_text())
+                except (OSError, ValueError):
+                    continue  # being written this instant, or damaged: its own re-run rewrites it
+                if not isinstance(row, dict) or "conditions" not in row or (arm.name, row.get("seed")) in skip:
+                    continue
+                want = want or json.loads(json.dumps(self.conditions(arm)))  # as it reads back from JSON
+                if row.pop("conditions") == want:
+                    found[(arm.name, row["seed"])] = row
+        return found
+
     # ------------------------------------------------------------------ stages
     def _bars(self) -> bool:
         return self.cfg.progress and sys.stderr.isatty() and self.cfg.parallel == 1
@@ -285,7 +314,9 @@ class Study:
                    "tasks": {t: v["success"] for t, v in res["tasks"].items()},
                    "episodes_per_task": res["episodes_per_task"], "train_and_cache_s": round(t_train, 1),
                    "deployed_params": cost["deployed_params"], "infer_ms": cost["infer_ms"]}
-            (d / "result.json").write_text(json.dumps(row))
+            tmp = d / "result.json.tmp"  # atomic: another study process may be reading it (earlier_runs)
+            tmp.write_text(json.dumps({**row, "conditions": self.conditions(arm)}))
+            os.replace(tmp, d / "result.json")
             status("done")
             return row
 
@@ -362,10 +393,20 @@ class Study:
     def write(self, plan: dict, rows: dict) -> dict:
         from futureduet.studies.report import paper_orderings, summarize_runs, write_report
 
-        order = {a.name: i for i, a in enumerate(self.arms)}
+        earlier = self.earlier_runs(skip=rows)
+        if earlier:
+            names = {a.name for a in self.arms} | {k[0] for k in earlier}
+            arms = [a for a in self.spec.arms if a.name in names]
+            plan = {**plan, "arms": [{**asdict(a), "cache": self.cache_dir(a).name} for a in arms],
+                    "seeds": sorted({*plan["seeds"], *(k[1] for k in earlier)}),
+                    "earlier_runs": [f"{a}/seed_{s}" for a, s in sorted(earlier)]}
+        else:
+            arms = self.arms
+        rows = {**earlier, **rows}
+        order = {a.name: i for i, a in enumerate(arms)}
         runs = [rows[k] for k in sorted(rows, key=lambda k: (order[k[0]], k[1]))]
         result = {"plan": plan, "runs": runs,
-                  "summary": summarize_runs(runs, [a.name for a in self.arms], self.tasks, self.cfg.eval_episodes),
+                  "summary": summarize_runs(runs, [a.name for a in arms], self.tasks, self.cfg.eval_episodes),
                   "orderings": paper_orderings(plan, runs)}
         tmp = self.root / "study.json.tmp"
         tmp.write_text(json.dumps(result, indent=2))
