@@ -208,7 +208,8 @@ def _into_study(result: dict, study: str) -> tuple[dict, list[str], list[str]]:
 
 
 # Per-invocation fields (speed switches, the cost model, the budget): dropped from a merged plan.
-_PER_RUN = ("compile_eval", "eval_batch", "parallel", "estimate_hours", "cost_model", "budget", "trainings", "teacher")
+_PER_RUN = ("compile_eval", "eval_batch", "parallel", "estimate_hours", "cost_model", "budget", "trainings", "teacher",
+            "earlier_runs")
 
 
 def merge(results: list[tuple[dict, str]]) -> dict:
