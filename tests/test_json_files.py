@@ -3,7 +3,7 @@
 import pytest
 
 from futureduet.data.errors import DataError
-from futureduet.json_files import read_json_object
+from futureduet.json_files import read_json_object, write_json_atomic
 
 
 class MyError(ValueError):
@@ -36,3 +36,11 @@ def test_missing_file_and_a_factory_that_adds_context(tmp_path):
     with pytest.raises(DataError) as e:
         read_json_object(f, lambda m: DataError(m, file=f), what="cache.json")
     assert e.value.reason == "cache.json is missing" and e.value.file == str(f)
+
+
+def test_atomic_write_replaces_the_file_whole_and_leaves_no_temp(tmp_path):
+    f = tmp_path / "sub" / "a.json"
+    write_json_atomic(f, {"b": 1, "a": [1, 2]}, indent=2, sort_keys=True)
+    assert f.read_text() == '{\n  "a": [\n    1,\n    2\n  ],\n  "b": 1\n}\n'
+    write_json_atomic(f, {"c": None})
+    assert read_json_object(f) == {"c": None} and [p.name for p in f.parent.iterdir()] == ["a.json"]

@@ -1,5 +1,5 @@
-"""Reading the small JSON files the project writes and reads back (configs, checkpoint metadata,
-results, manifests, cache indexes) with one-line errors.
+"""The small JSON files the project writes and reads back (configs, checkpoint metadata, results,
+manifests, cache indexes): written atomically, read with one-line errors.
 
 A file that is missing, unreadable, not JSON or not a JSON object raises the caller's own error
 class with a message that names the file, so each command reports it the way it reports its other
@@ -8,8 +8,22 @@ bad input (exit 2, no traceback). JSON only: nothing the project reads back is a
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Callable
 from pathlib import Path
+
+
+def write_json_atomic(path: str | Path, obj, *, indent: int = 1, sort_keys: bool = False) -> None:
+    """Write `obj` to a temp file beside `path`, flush it to disk and rename it over `path`: a reader
+    (another process, a re-run after a kill) sees the old file or the new one, never half of one."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "w") as f:
+        f.write(json.dumps(obj, indent=indent, sort_keys=sort_keys) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
 
 
 def read_json_object(path: str | Path, error: Callable[[str], Exception] = ValueError, *,

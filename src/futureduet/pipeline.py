@@ -26,6 +26,7 @@ from pathlib import Path
 
 from futureduet.configs import FutureDuetConfig
 from futureduet.eval.sim_eval import EvalConfig
+from futureduet.json_files import write_json_atomic
 from futureduet.sim.demos import DemoConfig
 from futureduet.targets.teacher_settings import PretrainSettings
 from futureduet.training.config import TrainConfig
@@ -122,10 +123,8 @@ def _stage(name: str, out: Callable, key: Callable):
                     return {n: Path(p) for n, p in saved["outputs"].items()}
             outputs = fn(cfg)
             d.mkdir(parents=True, exist_ok=True)
-            tmp = m.with_name(m.name + f".tmp{os.getpid()}")
-            tmp.write_text(json.dumps({"stage": name, "key": k, "run_id": uuid.uuid4().hex,
-                                       "outputs": {n: str(p) for n, p in outputs.items()}}, indent=1))
-            os.replace(tmp, m)  # atomic: a killed stage never looks finished
+            write_json_atomic(m, {"stage": name, "key": k, "run_id": uuid.uuid4().hex,  # a killed stage never looks finished
+                                  "outputs": {n: str(p) for n, p in outputs.items()}})
             return outputs
 
         run.__name__, run.__doc__, run.stage = fn.__name__, fn.__doc__, name

@@ -21,7 +21,6 @@ inference client and the data side can use this without pulling the model stack.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Iterable, Sequence
@@ -31,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from futureduet.json_files import read_json_object
+from futureduet.json_files import read_json_object, write_json_atomic
 
 MODES = ("zscore", "minmax", "identity")
 EPS = 1e-6
@@ -221,10 +220,7 @@ class Normalizer:
         path = Path(path)
         if path.is_dir():
             path = path / FILE_NAME
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-        tmp.write_text(json.dumps(self.to_dict(), indent=1) + "\n")
-        os.replace(tmp, path)
+        write_json_atomic(path, self.to_dict())
         return path
 
     # ------------------------------------------------------------------ transforms

@@ -41,6 +41,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from futureduet.json_files import write_json_atomic
 from futureduet.sim.suites import EVAL_SEED_BASE, get_suite, resolve_run
 from futureduet.studies import budget
 from futureduet.studies.specs import Arm, get_study, preset_for_suite
@@ -189,7 +190,7 @@ class Study:
         plan = {
             "study": self.spec.name, "description": self.spec.description, "suite": self.suite.name,
             "setting": c.setting, "tasks": self.tasks, "preset": self.preset, "data": str(self.data.resolve()),
-            "arms": [{**asdict(a), "cache": self.cache_dir(a).name} for a in self.arms],
+            "arms": self._arm_entries(self.arms),
             "seeds": list(c.seeds), "train_steps": c.train_steps, "batch_size": c.batch_size,
             "eval_episodes_per_task": c.eval_episodes, "compile_eval": c.compile_eval,
             "eval_batch": c.eval_batch,
@@ -202,6 +203,9 @@ class Study:
             plan["budget"] = {"hours": c.budget_hours, "estimate_hours": round(self.estimate_h, 2),
                               "cut": self.cut or ["nothing"]}
         return plan
+
+    def _arm_entries(self, arms: list[Arm]) -> list[dict]:
+        return [{**asdict(a), "cache": self.cache_dir(a).name} for a in arms]
 
     def conditions(self, arm: Arm) -> dict:
         """What a run's result depends on besides its training seed: kept in its result.json, so a
@@ -314,9 +318,8 @@ class Study:
                    "tasks": {t: v["success"] for t, v in res["tasks"].items()},
                    "episodes_per_task": res["episodes_per_task"], "train_and_cache_s": round(t_train, 1),
                    "deployed_params": cost["deployed_params"], "infer_ms": cost["infer_ms"]}
-            tmp = d / "result.json.tmp"  # atomic: another study process may be reading it (earlier_runs)
-            tmp.write_text(json.dumps({**row, "conditions": self.conditions(arm)}))
-            os.replace(tmp, d / "result.json")
+            # atomic: another study process may be reading it (earlier_runs)
+            write_json_atomic(d / "result.json", {**row, "conditions": self.conditions(arm)})
             status("done")
             return row
 
@@ -397,7 +400,7 @@ class Study:
         if earlier:
             names = {a.name for a in self.arms} | {k[0] for k in earlier}
             arms = [a for a in self.spec.arms if a.name in names]
-            plan = {**plan, "arms": [{**asdict(a), "cache": self.cache_dir(a).name} for a in arms],
+            plan = {**plan, "arms": self._arm_entries(arms),
                     "seeds": sorted({*plan["seeds"], *(k[1] for k in earlier)}),
                     "earlier_runs": [f"{a}/seed_{s}" for a, s in sorted(earlier)]}
         else:
@@ -408,9 +411,7 @@ class Study:
         result = {"plan": plan, "runs": runs,
                   "summary": summarize_runs(runs, [a.name for a in arms], self.tasks, self.cfg.eval_episodes),
                   "orderings": paper_orderings(plan, runs)}
-        tmp = self.root / "study.json.tmp"
-        tmp.write_text(json.dumps(result, indent=2))
-        os.replace(tmp, self.root / "study.json")
+        write_json_atomic(self.root / "study.json", result, indent=2)
         write_report(result, self.root)
         return result
 

@@ -17,7 +17,6 @@ is written into a shard, so a resumed build is byte-identical to an uninterrupte
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +25,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from futureduet.data.errors import DataError, StaleCacheError
-from futureduet.json_files import read_json_object
+from futureduet.json_files import read_json_object, write_json_atomic
 
 FORMAT = "futureduet-cache"
 VERSION = 1
@@ -40,18 +39,8 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def atomic_write_json(path: Path, obj: dict) -> None:
-    atomic_write_bytes(path, (json.dumps(obj, indent=1, sort_keys=True) + "\n").encode())
+    write_json_atomic(path, obj, indent=1, sort_keys=True)  # sorted: manifests diff cleanly
 
 
 def atomic_save_tensors(path: Path, tensors: dict[str, torch.Tensor]) -> None:

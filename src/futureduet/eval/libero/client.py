@@ -36,6 +36,7 @@ from futureduet.eval.libero.protocol import (
     to_env_action,
     to_policy_observation,
 )
+from futureduet.json_files import write_json_atomic
 
 log = logging.getLogger("futureduet.libero")
 
@@ -163,7 +164,7 @@ def evaluate(policy, protocol: LiberoProtocol, out_dir: Path | None = None) -> d
                         ep["steps"],
                     )
                     if path is not None:
-                        _write(path, ep)
+                        write_json_atomic(path, ep, indent=2)
                         _write_reports(out_dir, summarize(header, rows, started))
             finally:
                 if env is not None:
@@ -234,15 +235,8 @@ def markdown_table(summary: dict) -> str:
 
 
 def _write_reports(out_dir: Path, summary: dict) -> None:
-    _write(out_dir / "results.json", summary)
+    write_json_atomic(out_dir / "results.json", summary, indent=2)
     (out_dir / "results.md").write_text(markdown_table(summary))
-
-
-def _write(path: Path, data: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
 
 
 def build_parser() -> argparse.ArgumentParser:
