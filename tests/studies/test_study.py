@@ -35,6 +35,7 @@ def test_plan_lists_every_training_and_shares_caches(tmp_path):
 
 @pytest.mark.slow
 def test_tiny_study_runs_end_to_end_and_resumes(quick_demos, tmp_path, capsys):
+    from futureduet.data.lerobot_dataset import LeRobotDataset
     from futureduet.targets.build import build_cache, verify_cache
 
     data, _ = quick_demos
@@ -54,6 +55,7 @@ def test_tiny_study_runs_end_to_end_and_resumes(quick_demos, tmp_path, capsys):
     assert verify_cache(cache, s.arm_config(arm), data) == []
     res = json.loads((out / "study.json").read_text())
     assert [r["arm"] for r in res["runs"]] == ["main-only", "separate"]
+    assert res["plan"]["data_fingerprint"] == LeRobotDataset(data).fingerprint()
     for r in res["runs"]:
         assert 0.0 <= r["mean_success"] <= 1.0 and r["infer_ms"] > 0 and r["deployed_params"] > 0
         ev = json.loads((out / "arms" / r["arm"] / "seed_0" / "eval" / "results.json").read_text())
@@ -228,6 +230,14 @@ def test_study_report_merges_runs_of_one_study_and_refuses_mismatches(tmp_path, 
     other["plan"]["data"], a["plan"]["data"] = "/d2", "/d1"
     (tmp_path / "a" / "study.json").write_text(json.dumps(a))
     refused(other, "trained on other demos")
+    # With content fingerprints, the content decides: the same demos elsewhere merge, other demos
+    # at the same path do not.
+    other["plan"]["data_fingerprint"] = a["plan"]["data_fingerprint"] = "f" * 64
+    (tmp_path / "a" / "study.json").write_text(json.dumps(a))
+    (tmp_path / "c" / "study.json").write_text(json.dumps(other))
+    assert cli(["study", "report", str(tmp_path / "a"), str(tmp_path / "c"), "--merge"]) == 0, capsys.readouterr().err
+    other["plan"]["data"], other["plan"]["data_fingerprint"] = "/d1", "e" * 64
+    refused(other, "content fingerprint eeeeeeeeeeee against ffffffffffff")
     (tmp_path / "c" / "study.json").write_text("{not json")
     assert cli(["study", "report", str(tmp_path / "c")]) == 2 and "not valid JSON" in capsys.readouterr().err
     assert cli(["study", "report", str(tmp_path / "a"), str(tmp_path / "b"), "--save", str(save)]) == 2

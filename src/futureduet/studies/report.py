@@ -245,7 +245,12 @@ def merge(results: list[tuple[dict, str]]) -> dict:
             if plan.get(key) != base.get(key):
                 raise ValueError(f"cannot merge {where} with {first_where}: '{key}' differs "
                                  f"({plan.get(key)!r} against {base.get(key)!r})")
-        if plan.get("data") and base.get("data") and plan["data"] != base["data"]:  # older files lack it
+        fp, base_fp = plan.get("data_fingerprint"), base.get("data_fingerprint")
+        if fp and base_fp:  # the demos' content: the same demos may lie elsewhere (regenerated, copied)
+            if fp != base_fp:
+                raise ValueError(f"cannot merge {where} with {first_where}: trained on other demos "
+                                 f"(content fingerprint {fp[:12]} against {base_fp[:12]})")
+        elif plan.get("data") and base.get("data") and plan["data"] != base["data"]:  # older files: the path
             raise ValueError(f"cannot merge {where} with {first_where}: trained on other demos "
                              f"({plan['data']} against {base['data']})")
         for a in plan["arms"]:

@@ -204,6 +204,16 @@ class Study:
                               "cut": self.cut or ["nothing"]}
         return plan
 
+    def _data_identity(self) -> dict:
+        """The demos' content fingerprint, so `study report --merge` compares what was trained on,
+        not where it lay: demos regenerated elsewhere merge, other demos at the same path do not.
+        Once per study process (the demos exist only after the shared stage)."""
+        if not hasattr(self, "_data_fp"):
+            from futureduet.data.lerobot_dataset import LeRobotDataset
+
+            self._data_fp = LeRobotDataset(self.data).fingerprint() if (self.data / "meta" / "info.json").is_file() else None
+        return {"data_fingerprint": self._data_fp} if self._data_fp else {}
+
     def _arm_entries(self, arms: list[Arm]) -> list[dict]:
         return [{**asdict(a), "cache": self.cache_dir(a).name} for a in arms]
 
@@ -396,6 +406,7 @@ class Study:
     def write(self, plan: dict, rows: dict) -> dict:
         from futureduet.studies.report import paper_orderings, summarize_runs, write_report
 
+        plan = {**plan, **self._data_identity()}
         earlier = self.earlier_runs(skip=rows)
         if earlier:
             names = {a.name for a in self.arms} | {k[0] for k in earlier}
