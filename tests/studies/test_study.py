@@ -377,6 +377,21 @@ def test_study_report_measures_the_papers_orderings_on_matched_seeds(tmp_path, c
     assert "| 34.3 (Fig. 4) |" in text  # the paper's number beside the arm
 
 
+def test_equal_success_counts_are_no_difference_not_a_direction(tmp_path):
+    """Per task 0/20 vs 1/20, 3/20 vs 2/20, 7/20 vs 7/20: the same 10 of 60 successes, whose
+    combined difference comes out ~-5e-18 in floating point; it must read as a tie."""
+    from futureduet.studies.report import paper_orderings
+
+    tasks = ("button-press-topdown", "drawer-close", "push")
+    rows = [("heavy-encoder", 0, dict(zip(tasks, (0.05, 0.10, 0.35)))),
+            ("separate-latent", 0, dict(zip(tasks, (0.0, 0.15, 0.35))))]
+    result = _study_json(tmp_path, "wrist", rows, tasks=tasks)
+    for r in result["runs"]:
+        r["episodes_per_task"] = 20
+    (tie,) = paper_orderings(result["plan"], result["runs"])
+    assert tie["diff"] == 0.0 and tie["verdict"] == "no difference"
+
+
 def test_study_report_merges_another_studys_arm_with_the_same_switches(tmp_path, capsys):
     fact = _study_json(tmp_path, "factorial", [("separate-mask", 0, {"drawer-close": 0.5, "push": 0.0})])
     wrist = _study_json(tmp_path, "wrist", [("separate-latent", 0, {"drawer-close": 0.75, "push": 0.25}),

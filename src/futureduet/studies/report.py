@@ -72,6 +72,7 @@ def paper_orderings(plan: dict, runs: list[dict]) -> list[dict]:
         if not parts:
             continue
         d, ci = combine_task_differences(parts)
+        d = 0.0 if abs(d) < 1e-12 else d  # equal counts can sum to ~1e-18 in floating point: a tie, not a sign
         paper = (spec.arm(hi_arm).paper - spec.arm(lo_arm).paper
                  if spec.arm(hi_arm).paper is not None and spec.arm(lo_arm).paper is not None else None)
         if ci[0] > 0:
