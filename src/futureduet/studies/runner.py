@@ -41,7 +41,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from futureduet.json_files import write_json_atomic
+from futureduet.json_files import read_json_object, write_json_atomic
 from futureduet.sim.suites import EVAL_SEED_BASE, get_suite, resolve_run
 from futureduet.studies import budget
 from futureduet.studies.specs import Arm, get_study, preset_for_suite
@@ -124,10 +124,7 @@ class Study:
         report = self.data / "demo_report.json"
         if not report.is_file():
             return  # not written by `sim demos` (e.g. converted data): nothing recorded to check
-        try:
-            rec = json.loads(report.read_text())
-        except (OSError, ValueError) as e:
-            raise ValueError(f"{report} is unreadable ({e})") from None
+        rec = read_json_object(report)
         c = self.cfg
         for key, want in (("suite", c.suite), ("setting", c.setting)):
             if key in rec and rec[key] != want:
