@@ -210,6 +210,11 @@ def test_study_report_merges_runs_of_one_study_and_refuses_mismatches(tmp_path, 
     assert (save / "study.png").is_file() and regenerate(merged) in (save / "study.md").read_text() + "\n"
     assert cli(["study", "report", str(save)]) == 0  # the saved merge regenerates like any study
     assert "Merged from:" in capsys.readouterr().out
+    # Merging the merge again with one of its sources (how results/ grows) lists each source once.
+    assert cli(["study", "report", str(save), str(tmp_path / "b"), "--merge", "--save", str(save)]) == 0
+    again = json.loads((save / "study.json").read_text())["plan"]["merged_from"]
+    assert sorted(again) == sorted(merged["plan"]["merged_from"]) and len(again) == 2
+    capsys.readouterr()
 
     def refused(result, message):
         (tmp_path / "c").mkdir(exist_ok=True)

@@ -272,7 +272,9 @@ def merge(results: list[tuple[dict, str]]) -> dict:
     names = sorted(arms, key=lambda n: (spec_order.get(n, len(spec_order)), n))
     plan = {k: v for k, v in base.items() if k not in _PER_RUN}
     plan.update(arms=[arms[n] for n in names], seeds=sorted({s for _, s in runs}),
-                merged_from=[w for r, where in results for w in (r["plan"].get("merged_from") or [where])])
+                # Each source once, in first-seen order: re-merging a merged file would repeat its sources.
+                merged_from=list(dict.fromkeys(w for r, where in results
+                                               for w in (r["plan"].get("merged_from") or [where]))))
     for key, new in (("renamed_arms", renamed), ("dropped_arms", dropped)):
         kept = list(dict.fromkeys([*(plan.get(key) or []), *new]))
         if kept:
