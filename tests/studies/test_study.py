@@ -68,8 +68,13 @@ def test_tiny_study_runs_end_to_end_and_resumes(quick_demos, tmp_path, capsys):
     assert list(readout["checkpoints"]) == ["main-only", "separate"] and len(readout["queries"]) == 2
     model = out / "arms" / "separate" / "seed_0" / "run" / "deployed" / "model.safetensors"
     stamp = model.stat().st_mtime_ns
+    spent = {r["arm"]: (r["train_s"], r["eval_s"]) for r in res["runs"]}
+    assert all(t > 0 and e > 0 for t, e in spent.values()), spent
     assert cli(args) == 0  # re-running resumes: nothing is retrained
     assert model.stat().st_mtime_ns == stamp
+    res = json.loads((out / "study.json").read_text())  # and its cost is still the whole job's
+    assert {r["arm"]: (r["train_s"], r["eval_s"]) for r in res["runs"]} == spent
+    assert "CPU time of 2 arm-seed(s)" in (out / "study.md").read_text()
     # Another command in the same directory (another seed) keeps the earlier commands' runs in the
     # table; runs made under other conditions (here: fewer training steps) are not counted.
     i = args.index("--readout-queries")
@@ -125,6 +130,30 @@ def test_budget_cuts_episodes_then_seeds_then_arms_and_says_so():
     # Work already done costs nothing.
     done = frozenset((a, s) for a in _work().arms for s in (0, 1, 2))
     assert estimate_hours(_work(trained=done), c) < full / 2
+
+
+def test_a_resumed_job_counts_the_compute_of_every_command_that_worked_on_it(tmp_path):
+    """A job killed mid-evaluation and resumed used to report only the resuming command's wall
+    time (0 s of training). The cost is read from the job's own records instead: each training step
+    once (a resumed training rewrites the steps after its last checkpoint), every episode."""
+    from futureduet.studies.budget import spent_seconds
+    from futureduet.studies.report import cpu_time
+
+    run, ev = tmp_path / "run", tmp_path / "eval"
+    run.mkdir()
+    rows = [{"step": s, "act": 1.0, "step_time_s": 2.0} for s in (1, 2, 3)]
+    rows += [{"step": 3, "act": 1.0, "step_time_s": 1.5}, {"step": 3, "eval_loss": 0.1}]  # resumed at step 2
+    (run / "metrics.jsonl").write_text("\n".join(map(json.dumps, rows)) + '\n{"step": 4, "act"')  # cut by a kill
+    for task, n in (("a", 2), ("b", 1)):
+        (ev / "episodes" / task).mkdir(parents=True)
+        for i in range(n):
+            (ev / "episodes" / task / f"seed_{i}.json").write_text(json.dumps({"success": True, "seconds": 3.5}))
+    got = spent_seconds(run, ev)
+    assert got == {"train_s": 5.5, "eval_s": 10.5}
+    assert spent_seconds(tmp_path / "none", tmp_path / "none") == {"train_s": 0.0, "eval_s": 0.0}
+    cost = cpu_time([{"arm": "x", **got}, {"arm": "y", "train_s": 3600 - 5.5, "eval_s": 7200 - 10.5}, {"arm": "old"}])
+    assert cost["runs"] == 2 and cost["unknown"] == 1
+    assert cost["train_h"] == pytest.approx(1.0) and cost["hours"] == pytest.approx(3.0)
 
 
 def test_budget_dry_run_prints_what_it_cut(tmp_path, capsys):

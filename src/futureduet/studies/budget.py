@@ -59,6 +59,31 @@ def measured_costs(root: Path, base: Costs | None = None) -> Costs:
     return replace(base, **got, source=f"measured: medians over {len(rows)} finished job(s) of this study")
 
 
+def spent_seconds(run_dir: Path, eval_dir: Path) -> dict:
+    """Seconds one arm-seed has cost, read from what it left behind, not from the clock of
+    the command that finished it: a job killed and resumed (even several times) still counts every
+    training step (metrics.jsonl's step_time_s, the last record of each step, since a resumed
+    training rewrites steps after its last checkpoint) and every evaluation episode (its
+    `seconds`). Process start, model loading and checkpoint writes are not in it (about 2%)."""
+    steps = {}
+    metrics = Path(run_dir) / "metrics.jsonl"
+    if metrics.is_file():
+        for line in metrics.read_text().splitlines():
+            try:
+                row = json.loads(line)
+            except ValueError:
+                continue  # a line cut by a kill
+            if isinstance(row, dict) and "act" in row and isinstance(row.get("step_time_s"), (int, float)):
+                steps[row.get("step")] = row["step_time_s"]
+    episodes = 0.0
+    for p in sorted(Path(eval_dir).glob("episodes/*/*.json")):
+        try:
+            episodes += float(json.loads(p.read_text()).get("seconds", 0.0))
+        except (OSError, ValueError, TypeError, AttributeError):
+            continue
+    return {"train_s": round(sum(steps.values()), 1), "eval_s": round(episodes, 1)}
+
+
 @dataclass(frozen=True)
 class Work:
     """One study's size, with what is already done (job keys: (arm, seed))."""

@@ -144,10 +144,24 @@ def markdown(result: dict) -> str:
             lines += ["", f"{label}: " + ", ".join(f"`{w}`" for w in plan[key]) + "."]
     if plan.get("merged_from"):
         lines += ["", "Merged from: " + ", ".join(f"`{w}`" for w in plan["merged_from"]) + "."]
+    cost = cpu_time(result["runs"])
+    if cost["runs"]:
+        lines += ["", f"CPU time of {cost['runs']} arm-seed(s): {cost['hours']:.1f} h "
+                  f"(training {cost['train_h']:.1f} h, evaluation {cost['eval_h']:.1f} h; summed step and episode "
+                  "times, one core each)" + (f"; {cost['unknown']} run(s) recorded no such times" if cost["unknown"] else "")
+                  + "."]
     note = ("infer ms: median CPU latency of one `Policy.infer` (batch 1, one thread) on this machine; "
             "use `futureduet bench latency` for the benchmark.")
     lines += ["", note, ""]
     return "\n".join(lines)
+
+
+def cpu_time(runs: list[dict]) -> dict:
+    """What the runs cost, from their `train_s` / `eval_s` (runs made before they were recorded
+    are counted as unknown, not as zero)."""
+    known = [r for r in runs if "train_s" in r and "eval_s" in r]
+    train, ev = sum(r["train_s"] for r in known) / 3600, sum(r["eval_s"] for r in known) / 3600
+    return {"runs": len(known), "unknown": len(runs) - len(known), "train_h": train, "eval_h": ev, "hours": train + ev}
 
 
 def _paper_numbers(study: str) -> dict:

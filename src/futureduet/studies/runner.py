@@ -321,9 +321,12 @@ class Study:
             if cost.get("train_run") != train_run:
                 cost = {**deployed_cost(trained["deployed"]), "train_run": train_run}
                 cost_path.write_text(json.dumps(cost))
+            # train_and_cache_s: this command's wall time (about 0 when it only resumed an evaluation);
+            # train_s / eval_s: the whole job's compute, from its metrics and episode records.
             row = {"arm": arm.name, "seed": seed, "mean_success": res["mean_success"],
                    "tasks": {t: v["success"] for t, v in res["tasks"].items()},
                    "episodes_per_task": res["episodes_per_task"], "train_and_cache_s": round(t_train, 1),
+                   **budget.spent_seconds(run, d / "eval"),
                    "deployed_params": cost["deployed_params"], "infer_ms": cost["infer_ms"]}
             # atomic: another study process may be reading it (earlier_runs)
             write_json_atomic(d / "result.json", {**row, "conditions": self.conditions(arm)})
