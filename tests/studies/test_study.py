@@ -227,12 +227,14 @@ def test_study_report_merges_runs_of_one_study_and_refuses_mismatches(tmp_path, 
     b["runs"] = [r for r in full["runs"] if r["arm"] == "separate"]  # both seeds of one arm, seed 0 again
     b["plan"]["arms"] = [x for x in full["plan"]["arms"] if x["name"] == "separate"]
     b["plan"]["compile_eval"] = True  # a speed switch: no obstacle
+    b["runs"][0].update(train_s=7200.0, eval_s=3600.0)  # seed 0 re-reported with its cost, which a lacked
     _write_studies(tmp_path, a=a, b=b)
     save = tmp_path / "merged"
     assert cli(["study", "report", str(tmp_path / "a"), str(tmp_path / "b"), "--merge", "--save", str(save)]) == 0
     merged = json.loads((save / "study.json").read_text())
     assert [(r["arm"], r["seed"]) for r in merged["runs"]] == [("main-only", 0), ("separate", 0), ("separate", 1)]
     assert merged["plan"]["seeds"] == [0, 1] and len(merged["plan"]["merged_from"]) == 2
+    assert merged["runs"][1]["train_s"] == 7200.0 and "CPU time of 1 arm-seed(s): 3.0 h" in (save / "study.md").read_text()
     assert merged["summary"]["separate"]["overall"]["n"] == 2 and merged["summary"]["main-only"]["overall"]["n"] == 1
     text = capsys.readouterr().out
     assert "| `separate` | 87.5 ± 17.7 | 0.0 ± 0.0 | **43.8 ± 8.8** |" in text and "| `main-only` | 50.0 | 0.0 | **25.0** |" in text

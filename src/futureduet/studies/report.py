@@ -233,7 +233,7 @@ def merge(results: list[tuple[dict, str]]) -> dict:
     Refuses files whose setup differs (any of `_MUST_AGREE`), an arm whose model differs between
     files (its cache fingerprint covers the model config and the teacher path), and an (arm, seed)
     that two files report with different numbers; the same (arm, seed) reported twice identically
-    (a resumed job) is kept once. A file of another study contributes the arms whose switches equal
+    (a resumed job) is kept once, with the fields only the later report has (e.g. `train_s`). A file of another study contributes the arms whose switches equal
     one of the first file's study (renamed to it); its other arms are left out, and both are listed."""
     from futureduet.studies.specs import get_study
 
@@ -280,6 +280,7 @@ def merge(results: list[tuple[dict, str]]) -> dict:
                 same = all(old.get(f) == r.get(f) for f in ("mean_success", "tasks", "episodes_per_task"))
                 if not same:
                     raise ValueError(f"arm '{k[0]}' seed {k[1]} has different results in {old_where} and {where}")
+                runs[k] = ({**r, **old}, old_where)  # a later report may add fields (its cost) the first lacked
                 continue
             runs[k] = (r, where)
     spec_order = {a.name: i for i, a in enumerate(get_study(base["study"]).arms)}
