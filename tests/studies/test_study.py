@@ -413,6 +413,52 @@ def test_study_report_measures_the_papers_orderings_on_matched_seeds(tmp_path, c
     assert "| 34.3 (Fig. 4) |" in text  # the paper's number beside the arm
 
 
+def test_factorial_main_effects_pool_every_arm_on_the_seeds_all_of_them_ran(tmp_path, capsys):
+    """The 2 x 2 x 2 design's main effects: each side pools its arms' episodes, so the pathway
+    effect uses all eight arms at once and its interval is narrower than any one ordering's."""
+    import statistics
+
+    from scipy.stats import t
+
+    from futureduet.eval.compare import combine_task_differences, newcombe_diff
+    from futureduet.studies.report import main_effects, paper_orderings
+
+    targets = ("rgb", "mask", "skeleton", "mask+skeleton")
+    rows = [(f"unified-{n}", seed, {"drawer-close": 0.5, "push": 0.25}) for n in targets for seed in (0, 1, 2)]
+    rows += [(f"separate-{n}", seed, {"drawer-close": 0.5 if seed == 2 else 0.75, "push": 0.5})
+             for n in targets for seed in (0, 1, 2)]
+    result = _study_json(tmp_path, "factorial", rows)
+    got = {e["effect"].split(" ")[0]: e for e in main_effects(result["plan"], result["runs"])}
+    assert set(got) == {"separate", "masks", "skeletons", "any"}
+    path = got["separate"]
+    # Pooled over 4 arms x 3 seeds x 4 episodes a side: drawer-close 32/48 against 24/48, push 24/48 against 12/48.
+    d, ci = combine_task_differences([newcombe_diff(32, 48, 24, 48), newcombe_diff(24, 48, 12, 48)])
+    assert path["diff"] == pytest.approx(d) == pytest.approx((8 / 48 + 12 / 48) / 2) and path["ci95"] == pytest.approx(list(ci))
+    assert path["seeds"] == [0, 1, 2] and path["per_seed"] == pytest.approx([0.25, 0.25, 0.125])
+    assert path["episodes"] == [96, 96] and path["paper_diff"] == pytest.approx(77.9 - 72.425)
+    half = t.ppf(0.975, 2) * statistics.stdev([0.25, 0.25, 0.125]) / 3 ** 0.5  # Student t over the 3 seeds
+    assert path["ci95_over_seeds"] == pytest.approx([d - half, d + half])
+    one = next(o for o in paper_orderings(result["plan"], result["runs"]) if o["lower"] == "unified-rgb"
+               and o["higher"] == "separate-rgb")
+    assert one["diff"] == pytest.approx(path["diff"]) and path["ci95"][1] - path["ci95"][0] < one["ci95"][1] - one["ci95"][0]
+    assert got["masks"]["diff"] == 0.0 and got["masks"]["verdict"] == "no difference"
+    assert got["any"]["episodes"] == [2 * 3 * 8, 6 * 3 * 8]  # RGB alone: 2 arms; any target: 6 arms
+    # An arm without seed 2: every effect that pools it is measured on seeds 0 and 1 only (balanced).
+    result["runs"] = [r for r in result["runs"] if (r["arm"], r["seed"]) != ("unified-mask", 2)]
+    got = {e["effect"].split(" ")[0]: e for e in main_effects(result["plan"], result["runs"])}
+    assert got["separate"]["seeds"] == [0, 1] and got["separate"]["diff"] == pytest.approx(0.25)
+    assert got["separate"]["ci95_over_seeds"] is None  # two seeds: no t interval
+    (tmp_path / "study.json").write_text(json.dumps(result))
+    assert cli(["study", "report", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert "| separate pathway (over unified), every target set | +25.0 [" in text and "| 64 / 64 | 0, 1 |" in text
+    assert cli(["study", "report", str(tmp_path), "--save", str(tmp_path / "saved")]) == 0  # and its forest plot
+    assert (tmp_path / "saved" / "effects.png").stat().st_size > 1000
+    assert json.loads((tmp_path / "saved" / "study.json").read_text())["effects"][0]["seeds"] == [0, 1]
+    wrist = _study_json(tmp_path, "wrist", [("main-only", 0, {"drawer-close": 0.5, "push": 0.0})])
+    assert main_effects(wrist["plan"], wrist["runs"]) == []
+
+
 def test_equal_success_counts_are_no_difference_not_a_direction(tmp_path):
     """Per task 0/20 vs 1/20, 3/20 vs 2/20, 7/20 vs 7/20: the same 10 of 60 successes, whose
     combined difference comes out ~-5e-18 in floating point; it must read as a tie."""

@@ -57,7 +57,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="one table from several study.json files of the same study and setup (other arms, "
                           "seeds or directories); refuses files whose setup or shared runs disagree")
     rep.add_argument("--save", default=None, metavar="DIR",
-                     help="with --merge (or one path): write DIR/study.json, study.md and study.png, so "
+                     help="with --merge (or one path): write DIR/study.json, study.md and study.png (and effects.png), so "
                           "`study report DIR` regenerates the table")
     return p
 
@@ -83,7 +83,8 @@ def _report(paths: list[str], out: str | None, merge: bool = False, save: str | 
         root.mkdir(parents=True, exist_ok=True)
         (root / "study.json").write_text(json.dumps(merged, indent=2))
         report.write_report(merged, root)
-        print(f"wrote {root}/study.json, study.md, study.png", file=sys.stderr)
+        extra = ", effects.png" if merged.get("effects") else ""
+        print(f"wrote {root}/study.json, study.md, study.png{extra}", file=sys.stderr)
     text = "\n".join(parts)
     print(text)
     if out:
@@ -136,7 +137,7 @@ def main(argv: list[str]) -> int:
         print(json.dumps(result["plan"], indent=2))
         return 0
     print(markdown(result))
-    print(f"results in {a.out}/study.json, study.md, study.png")
+    print(f"results in {a.out}/study.json, study.md, study.png" + (", effects.png" if result.get("effects") else ""))
     if result.get("readout"):
         print(f"readout diagnostics in {result['readout']}/diagnostics.md")
     return 0

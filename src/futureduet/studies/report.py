@@ -75,19 +75,97 @@ def paper_orderings(plan: dict, runs: list[dict]) -> list[dict]:
         d = 0.0 if abs(d) < 1e-12 else d  # equal counts can sum to ~1e-18 in floating point: a tie, not a sign
         paper = (spec.arm(hi_arm).paper - spec.arm(lo_arm).paper
                  if spec.arm(hi_arm).paper is not None and spec.arm(lo_arm).paper is not None else None)
-        if ci[0] > 0:
-            verdict = "reproduces (separated)"
-        elif ci[1] < 0:
-            verdict = "reversed (separated)"
-        else:
-            verdict = ("same direction, not separated" if d > 0 else
-                       "reversed, not separated" if d < 0 else "no difference")
+        verdict = _verdict(d, ci)
         # Per training seed: does the sign hold in each seed, or does one seed carry the mean?
         success = {(r["arm"], r["seed"]): r["mean_success"] for r in matched}
         per_seed = [success[hi_arm, s] - success[lo_arm, s] for s in seeds]
         out.append({"lower": lo_arm, "higher": hi_arm, "diff": d, "ci95": list(ci), "paper_diff": paper,
                     "verdict": verdict, "seeds": seeds, "per_seed": per_seed})
     return out
+
+
+def _verdict(d: float, ci) -> str:
+    if ci[0] > 0:
+        return "reproduces (separated)"
+    if ci[1] < 0:
+        return "reversed (separated)"
+    return "same direction, not separated" if d > 0 else "reversed, not separated" if d < 0 else "no difference"
+
+
+def main_effects(plan: dict, runs: list[dict]) -> list[dict]:
+    """Each main effect of the study's factorial design (`StudySpec.effects`): mean success of the
+    arms with the factor minus the arms without it, on the training seeds every one of those arms
+    ran (so both sides hold the same seeds of each arm: balanced). Per task, each side's episodes
+    are pooled over its arms and seeds; Newcombe per task, combined, as the orderings. Pooling arms
+    with different success rates makes the binomial interval conservative, and as everywhere here
+    it covers evaluation noise, not seed-to-seed spread (the per-seed differences show that)."""
+    from futureduet.eval.compare import combine_task_differences, newcombe_diff
+    from futureduet.studies.specs import get_study
+
+    spec = get_study(plan["study"])
+    tasks, per_task = plan["tasks"], plan.get("eval_episodes_per_task")
+    out = []
+    for label, lower, higher in spec.effects:
+        arms = (*lower, *higher)
+        seed_sets = [{r["seed"] for r in runs if r["arm"] == a} for a in arms]
+        seeds = sorted(set.intersection(*seed_sets)) if seed_sets else []
+        if not seeds:
+            continue
+        matched = [r for r in runs if r["seed"] in seeds]
+        sides = []
+        for side in (higher, lower):
+            counts = [_task_counts(matched, a, tasks, per_task) for a in side]
+            sides.append({t: (sum(c[t][0] for c in counts), sum(c[t][1] for c in counts)) for t in tasks})
+        parts = [newcombe_diff(*sides[0][t], *sides[1][t]) for t in tasks if sides[0][t][1] and sides[1][t][1]]
+        if not parts:
+            continue
+        d, ci = combine_task_differences(parts)
+        d = 0.0 if abs(d) < 1e-12 else d
+        papers = [[spec.arm(a).paper for a in side] for side in (higher, lower)]
+        paper = (statistics.fmean(papers[0]) - statistics.fmean(papers[1])
+                 if all(p is not None for side in papers for p in side) else None)
+        success = {(r["arm"], r["seed"]): r["mean_success"] for r in matched}
+        per_seed = [statistics.fmean(success[a, s] for a in higher) - statistics.fmean(success[a, s] for a in lower)
+                    for s in seeds]
+        out.append({"effect": label, "lower": list(lower), "higher": list(higher), "diff": d, "ci95": list(ci),
+                    "paper_diff": paper, "verdict": _verdict(d, ci), "seeds": seeds, "per_seed": per_seed,
+                    "ci95_over_seeds": _t_interval(per_seed),
+                    "episodes": [sum(n for _, n in side.values()) for side in (sides[1], sides[0])]})
+    return out
+
+
+def _t_interval(values: list[float]) -> list[float] | None:
+    """95% Student-t interval of the mean over training seeds (each seed one independent training
+    of every arm): it covers seed-to-seed spread, which the episode interval does not. None below
+    3 seeds (with 2, t = 12.7 makes it uninformative)."""
+    if len(values) < 3:
+        return None
+    from scipy.stats import t
+
+    m, half = statistics.fmean(values), t.ppf(0.975, len(values) - 1) * statistics.stdev(values) / len(values) ** 0.5
+    return [m - half, m + half]
+
+
+def _effects_markdown(rows: list[dict]) -> list[str]:
+    if not rows:
+        return []
+    lines = ["", ("Main effects of the factorial design, each pooled over the other factors (arms with minus "
+             "arms without, points; training seeds every arm of the effect ran; per task, each side's episodes "
+             "pooled over its arms and seeds, Newcombe, combined):"), "",
+             ("| effect | ours, points [95% CI] | paper, points | episodes (without / with) | training seeds "
+             "| per seed | over seeds, t 95% CI | verdict |"),
+             "|---|---:|---:|---:|---|---|---:|---|"]
+    for r in rows:
+        paper = "-" if r["paper_diff"] is None else f"{r['paper_diff']:+.1f}"
+        over = r.get("ci95_over_seeds")
+        over = "-" if over is None else f"[{100 * over[0]:+.1f}, {100 * over[1]:+.1f}]"
+        lines.append(f"| {r['effect']} | {100 * r['diff']:+.1f} [{100 * r['ci95'][0]:+.1f}, {100 * r['ci95'][1]:+.1f}] "
+                     f"| {paper} | {r['episodes'][0]} / {r['episodes'][1]} | {', '.join(map(str, r['seeds']))} | "
+                     + " / ".join(f"{100 * x:+.1f}" for x in r["per_seed"]) + f" | {over} | {r['verdict']} |")
+    lines += ["", ("(The verdict reads the episode interval. The t interval over training seeds, from 3 seeds on, "
+              "also covers seed-to-seed spread: where it contains 0, the effect is not shown to survive a new "
+              "training seed.)")]
+    return lines
 
 
 def _orderings_markdown(plan: dict, rows: list[dict]) -> list[str]:
@@ -137,6 +215,7 @@ def markdown(result: dict) -> str:
                      + f" | {s['deployed_params'] / 1e6:.2f} M"
                      + f" | {s['infer_ms']:.0f} |")
     lines += _orderings_markdown(plan, result.get("orderings") or paper_orderings(plan, result["runs"]))
+    lines += _effects_markdown(result["effects"] if "effects" in result else main_effects(plan, result["runs"]))
     lines += ["", "Arms:", ""] + [f"- `{k}`: {v}" for k, v in desc.items()]
     for key, label in (("renamed_arms", "Runs of another study's arm with the same switches"),
                        ("dropped_arms", "Left out (no arm of this study has their switches)")):
@@ -296,7 +375,8 @@ def merge(results: list[tuple[dict, str]]) -> dict:
             plan[key] = kept
     rows = [runs[k][0] for k in sorted(runs, key=lambda k: (names.index(k[0]), k[1]))]
     summary = summarize_runs(rows, names, plan["tasks"], plan.get("eval_episodes_per_task"))
-    return {"plan": plan, "runs": rows, "summary": summary, "orderings": paper_orderings(plan, rows)}
+    return {"plan": plan, "runs": rows, "summary": summary, "orderings": paper_orderings(plan, rows),
+            "effects": main_effects(plan, rows)}
 
 
 def write_report(result: dict, root: Path) -> None:
@@ -336,4 +416,36 @@ def write_report(result: dict, root: Path) -> None:
     ax.set_title(f"{plan['study']} study on {plan['suite']} ({plan.get('setting', '')})", fontsize=10)
     fig.tight_layout()
     fig.savefig(root / "study.png", dpi=120)
+    plt.close(fig)
+    effects = result.get("effects") or []
+    if effects:
+        _effects_plot(effects, root / "effects.png", f"{plan['study']} study on {plan['suite']} ({plan.get('setting', '')})")
+
+
+def _effects_plot(rows: list[dict], path: Path, title: str) -> None:
+    """A forest plot of the main effects: ours with the episode interval (thick) and, from 3 seeds
+    on, the interval over training seeds (thin), the paper's difference as a black tick."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 0.6 * len(rows) + 1.4))
+    for i, r in enumerate(rows):
+        y = len(rows) - 1 - i
+        d, (lo, hi) = 100 * r["diff"], r["ci95"]
+        over = r.get("ci95_over_seeds")
+        if over is not None:
+            ax.plot([100 * over[0], 100 * over[1]], [y, y], color="C0", lw=1, alpha=0.6,
+                    label="95% over training seeds (t)" if i == 0 else None)
+        ax.plot([100 * lo, 100 * hi], [y, y], color="C0", lw=4, label="95% over episodes" if i == 0 else None)
+        ax.plot([d], [y], "o", color="C0")
+        if r["paper_diff"] is not None:
+            ax.scatter([r["paper_diff"]], [y], marker="|", s=200, color="black", zorder=3,
+                       label="paper (RoboTwin)" if i == 0 else None)
+    ax.axvline(0, color="grey", lw=0.8)
+    ax.set_yticks(range(len(rows)), [f"{r['effect'].split(' (')[0]} ({len(r['seeds'])} seeds)" for r in reversed(rows)],
+                  fontsize=8)
+    ax.set_xlabel("effect on mean success (points)")
+    ax.set_title(f"main effects, {title}", fontsize=10)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
     plt.close(fig)

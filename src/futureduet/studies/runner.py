@@ -10,6 +10,7 @@ Layout of OUT (every stage resumes; re-running the same command continues where 
                                   job.log (the job's output when jobs run in parallel)
     OUT/study.json, study.md, study.png   every finished run in OUT under the same conditions,
                                           whichever command ran it (`--arms`, `--seeds`)
+    OUT/effects.png               the factorial's main effects (a forest plot)
     OUT/readout/                  with --readout-queries N: `diagnose readout` over the arms
 
 The stages are `futureduet.pipeline`'s, under its one skip/resume rule, so a kill at any point
@@ -404,7 +405,7 @@ class Study:
         return str(out)
 
     def write(self, plan: dict, rows: dict) -> dict:
-        from futureduet.studies.report import paper_orderings, summarize_runs, write_report
+        from futureduet.studies.report import main_effects, paper_orderings, summarize_runs, write_report
 
         plan = {**plan, **self._data_identity()}
         earlier = self.earlier_runs(skip=rows)
@@ -421,7 +422,7 @@ class Study:
         runs = [rows[k] for k in sorted(rows, key=lambda k: (order[k[0]], k[1]))]
         result = {"plan": plan, "runs": runs,
                   "summary": summarize_runs(runs, [a.name for a in arms], self.tasks, self.cfg.eval_episodes),
-                  "orderings": paper_orderings(plan, runs)}
+                  "orderings": paper_orderings(plan, runs), "effects": main_effects(plan, runs)}
         write_json_atomic(self.root / "study.json", result, indent=2)
         write_report(result, self.root)
         return result

@@ -39,6 +39,10 @@ class StudySpec:
     drop_order: tuple[str, ...] = ()
     # The paper's claims as (lower, higher) arm pairs; `study report` measures each one.
     orderings: tuple[tuple[str, str], ...] = ()
+    # Main effects of a factorial design, (label, arms without the factor, arms with it): each
+    # side pools arms that differ only in the other factors, so an effect uses every arm's
+    # episodes at once and has a narrower interval than any one ordering.
+    effects: tuple[tuple[str, tuple[str, ...], tuple[str, ...]], ...] = ()
     paper_source: str = ""
 
     def arm_with_switches(self, switches: tuple) -> Arm | None:
@@ -105,6 +109,21 @@ FACTORIAL = StudySpec(
                     for lo, hi in (("rgb", "mask"), ("rgb", "skeleton"), ("rgb", "mask+skeleton"),
                                    ("mask", "mask+skeleton"), ("skeleton", "mask+skeleton")))
               + tuple((f"unified-{name}", f"separate-{name}") for name, _ in _MAIN),
+    # The 2 x 2 x 2 design's main effects (pathway, mask, skeleton), each averaged over the other
+    # two factors, and any main-view target against RGB alone.
+    effects=(
+        ("separate pathway (over unified), every target set",
+         tuple(f"unified-{n}" for n, _ in _MAIN), tuple(f"separate-{n}" for n, _ in _MAIN)),
+        ("masks (with over without), both pathways and skeleton settings",
+         tuple(f"{w}-{n}" for w in ("unified", "separate") for n in ("rgb", "skeleton")),
+         tuple(f"{w}-{n}" for w in ("unified", "separate") for n in ("mask", "mask+skeleton"))),
+        ("skeletons (with over without), both pathways and mask settings",
+         tuple(f"{w}-{n}" for w in ("unified", "separate") for n in ("rgb", "mask")),
+         tuple(f"{w}-{n}" for w in ("unified", "separate") for n in ("skeleton", "mask+skeleton"))),
+        ("any main-view target (over RGB alone), both pathways",
+         ("unified-rgb", "separate-rgb"),
+         tuple(f"{w}-{n}" for w in ("unified", "separate") for n in ("mask", "skeleton", "mask+skeleton"))),
+    ),
     paper_source="Tab. 3",
 )
 
