@@ -56,32 +56,66 @@ def paper_orderings(plan: dict, runs: list[dict]) -> list[dict]:
     seeds both arms ran: the difference of mean success over tasks (higher - lower) with its 95%
     interval, the paper's difference, and a verdict. Episodes pool over those seeds, so the interval
     is evaluation noise; seed-to-seed spread is in the table's sd."""
-    from futureduet.eval.compare import combine_task_differences, newcombe_diff
     from futureduet.studies.specs import get_study
 
     spec = get_study(plan["study"])
-    tasks = plan["tasks"]
     out = []
     for lo_arm, hi_arm in spec.orderings:
-        seeds = sorted({r["seed"] for r in runs if r["arm"] == lo_arm} & {r["seed"] for r in runs if r["arm"] == hi_arm})
-        if not seeds:
-            continue
-        matched = [r for r in runs if r["seed"] in seeds]
-        lo, hi = (_task_counts(matched, a, tasks, plan.get("eval_episodes_per_task")) for a in (lo_arm, hi_arm))
-        parts = [newcombe_diff(*hi[t], *lo[t]) for t in tasks if hi[t][1] and lo[t][1]]
-        if not parts:
-            continue
-        d, ci = combine_task_differences(parts)
-        d = 0.0 if abs(d) < 1e-12 else d  # equal counts can sum to ~1e-18 in floating point: a tie, not a sign
-        paper = (spec.arm(hi_arm).paper - spec.arm(lo_arm).paper
-                 if spec.arm(hi_arm).paper is not None and spec.arm(lo_arm).paper is not None else None)
-        verdict = _verdict(d, ci)
-        # Per training seed: does the sign hold in each seed, or does one seed carry the mean?
-        success = {(r["arm"], r["seed"]): r["mean_success"] for r in matched}
-        per_seed = [success[hi_arm, s] - success[lo_arm, s] for s in seeds]
-        out.append({"lower": lo_arm, "higher": hi_arm, "diff": d, "ci95": list(ci), "paper_diff": paper,
-                    "verdict": verdict, "seeds": seeds, "per_seed": per_seed})
+        c = _contrast(spec, plan, runs, (lo_arm,), (hi_arm,))
+        if c is not None:
+            out.append({"lower": lo_arm, "higher": hi_arm, **c})
     return out
+
+
+def main_effects(plan: dict, runs: list[dict]) -> list[dict]:
+    """Each main effect of the study's factorial design (`StudySpec.effects`): mean success of the
+    arms with the factor minus the arms without it, measured as one ordering whose sides are
+    groups of arms (`_contrast`). Pooling arms with different success rates makes the binomial
+    interval conservative; as everywhere here it covers evaluation noise, not seed-to-seed spread,
+    which the per-seed differences and, from 3 seeds on, their t interval show."""
+    from futureduet.studies.specs import get_study
+
+    spec = get_study(plan["study"])
+    out = []
+    for label, lower, higher in spec.effects:
+        c = _contrast(spec, plan, runs, lower, higher)
+        if c is not None:
+            out.append({"effect": label, "lower": list(lower), "higher": list(higher), **c,
+                        "ci95_over_seeds": _t_interval(c["per_seed"])})
+    return out
+
+
+def _contrast(spec, plan: dict, runs: list[dict], lower: tuple[str, ...], higher: tuple[str, ...]) -> dict | None:
+    """Mean success of the `higher` arms minus the `lower` arms, on the training seeds every one of
+    them ran (so both sides hold the same seeds of each arm: balanced). Per task, each side's
+    episodes are pooled over its arms and seeds; Newcombe per task, combined (as `eval compare`).
+    None where no seed or task is shared."""
+    from futureduet.eval.compare import combine_task_differences, newcombe_diff
+
+    tasks, per_task = plan["tasks"], plan.get("eval_episodes_per_task")
+    seed_sets = [{r["seed"] for r in runs if r["arm"] == a} for a in (*lower, *higher)]
+    seeds = sorted(set.intersection(*seed_sets))
+    if not seeds:
+        return None
+    matched = [r for r in runs if r["seed"] in seeds]
+    sides = []
+    for side in (higher, lower):
+        counts = [_task_counts(matched, a, tasks, per_task) for a in side]
+        sides.append({t: (sum(c[t][0] for c in counts), sum(c[t][1] for c in counts)) for t in tasks})
+    parts = [newcombe_diff(*sides[0][t], *sides[1][t]) for t in tasks if sides[0][t][1] and sides[1][t][1]]
+    if not parts:
+        return None
+    d, ci = combine_task_differences(parts)
+    d = 0.0 if abs(d) < 1e-12 else d  # equal counts can sum to ~1e-18 in floating point: a tie, not a sign
+    papers = [[spec.arm(a).paper for a in side] for side in (higher, lower)]
+    paper = (statistics.fmean(papers[0]) - statistics.fmean(papers[1])
+             if all(p is not None for side in papers for p in side) else None)
+    # Per training seed: does the sign hold in each seed, or does one seed carry the mean?
+    success = {(r["arm"], r["seed"]): r["mean_success"] for r in matched}
+    per_seed = [statistics.fmean(success[a, s] for a in higher) - statistics.fmean(success[a, s] for a in lower)
+                for s in seeds]
+    return {"diff": d, "ci95": list(ci), "paper_diff": paper, "verdict": _verdict(d, ci), "seeds": seeds,
+            "per_seed": per_seed, "episodes": [sum(n for _, n in side.values()) for side in (sides[1], sides[0])]}
 
 
 def _verdict(d: float, ci) -> str:
@@ -90,48 +124,6 @@ def _verdict(d: float, ci) -> str:
     if ci[1] < 0:
         return "reversed (separated)"
     return "same direction, not separated" if d > 0 else "reversed, not separated" if d < 0 else "no difference"
-
-
-def main_effects(plan: dict, runs: list[dict]) -> list[dict]:
-    """Each main effect of the study's factorial design (`StudySpec.effects`): mean success of the
-    arms with the factor minus the arms without it, on the training seeds every one of those arms
-    ran (so both sides hold the same seeds of each arm: balanced). Per task, each side's episodes
-    are pooled over its arms and seeds; Newcombe per task, combined, as the orderings. Pooling arms
-    with different success rates makes the binomial interval conservative, and as everywhere here
-    it covers evaluation noise, not seed-to-seed spread (the per-seed differences show that)."""
-    from futureduet.eval.compare import combine_task_differences, newcombe_diff
-    from futureduet.studies.specs import get_study
-
-    spec = get_study(plan["study"])
-    tasks, per_task = plan["tasks"], plan.get("eval_episodes_per_task")
-    out = []
-    for label, lower, higher in spec.effects:
-        arms = (*lower, *higher)
-        seed_sets = [{r["seed"] for r in runs if r["arm"] == a} for a in arms]
-        seeds = sorted(set.intersection(*seed_sets)) if seed_sets else []
-        if not seeds:
-            continue
-        matched = [r for r in runs if r["seed"] in seeds]
-        sides = []
-        for side in (higher, lower):
-            counts = [_task_counts(matched, a, tasks, per_task) for a in side]
-            sides.append({t: (sum(c[t][0] for c in counts), sum(c[t][1] for c in counts)) for t in tasks})
-        parts = [newcombe_diff(*sides[0][t], *sides[1][t]) for t in tasks if sides[0][t][1] and sides[1][t][1]]
-        if not parts:
-            continue
-        d, ci = combine_task_differences(parts)
-        d = 0.0 if abs(d) < 1e-12 else d
-        papers = [[spec.arm(a).paper for a in side] for side in (higher, lower)]
-        paper = (statistics.fmean(papers[0]) - statistics.fmean(papers[1])
-                 if all(p is not None for side in papers for p in side) else None)
-        success = {(r["arm"], r["seed"]): r["mean_success"] for r in matched}
-        per_seed = [statistics.fmean(success[a, s] for a in higher) - statistics.fmean(success[a, s] for a in lower)
-                    for s in seeds]
-        out.append({"effect": label, "lower": list(lower), "higher": list(higher), "diff": d, "ci95": list(ci),
-                    "paper_diff": paper, "verdict": _verdict(d, ci), "seeds": seeds, "per_seed": per_seed,
-                    "ci95_over_seeds": _t_interval(per_seed),
-                    "episodes": [sum(n for _, n in side.values()) for side in (sides[1], sides[0])]})
-    return out
 
 
 def _t_interval(values: list[float]) -> list[float] | None:
@@ -312,8 +304,9 @@ def merge(results: list[tuple[dict, str]]) -> dict:
     Refuses files whose setup differs (any of `_MUST_AGREE`), an arm whose model differs between
     files (its cache fingerprint covers the model config and the teacher path), and an (arm, seed)
     that two files report with different numbers; the same (arm, seed) reported twice identically
-    (a resumed job) is kept once, with the fields only the later report has (e.g. `train_s`). A file of another study contributes the arms whose switches equal
-    one of the first file's study (renamed to it); its other arms are left out, and both are listed."""
+    (a resumed job) is kept once, with the fields only the later report has (e.g. `train_s`). A
+    file of another study contributes the arms whose switches equal one of the first file's study
+    (renamed to it); its other arms are left out, and both are listed."""
     from futureduet.studies.specs import get_study
 
     if not results:
