@@ -148,3 +148,18 @@ def test_sigint_saves_a_checkpoint(tmp_path):
     assert proc.returncode == 130, proc.stderr.decode()[-2000:]
     assert [s for s, _ in ck.list_checkpoints(run / "checkpoints")] == [3]
     assert b"--resume" in proc.stderr
+
+
+def test_read_metrics_drops_a_cut_last_line_and_names_a_bad_one(tmp_path):
+    """A kill mid-write leaves the last line cut: it is dropped (a resume rewrites it). A malformed
+    line before the end is not a kill's doing, and gets an error naming it."""
+    path = tmp_path / "metrics.jsonl"
+    assert read_metrics(tmp_path) == []
+    path.write_text('{"step": 1, "act": 0.5}\n\n{"step": 2, "act": 0.4}\n{"step": 3, "ac')
+    assert [r["step"] for r in read_metrics(tmp_path)] == [1, 2]
+    path.write_text('{"step": 1, "act": 0.5}\n{"step": 2, "ac\n{"step": 3, "act": 0.3}\n')
+    with pytest.raises(ValueError, match=r"metrics.jsonl:2: not a JSON record"):
+        read_metrics(tmp_path)
+    path.write_text('{"step": 1}\n[1, 2]\n{"step": 3}\n')
+    with pytest.raises(ValueError, match=r"metrics.jsonl:2: a metrics record must be a JSON object, got list"):
+        read_metrics(tmp_path)

@@ -26,6 +26,8 @@ import statistics
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
+from futureduet.training.observe import read_metrics
+
 MIN_TOTAL_EPISODES = 50  # per task and arm, over all seeds (issue 12)
 MIN_EPISODES = 5
 MIN_ARMS = 2
@@ -66,15 +68,9 @@ def spent_seconds(run_dir: Path, eval_dir: Path) -> dict:
     training rewrites steps after its last checkpoint) and every evaluation episode (its
     `seconds`). Process start, model loading and checkpoint writes are not in it (about 2%)."""
     steps = {}
-    metrics = Path(run_dir) / "metrics.jsonl"
-    if metrics.is_file():
-        for line in metrics.read_text().splitlines():
-            try:
-                row = json.loads(line)
-            except ValueError:
-                continue  # a line cut by a kill
-            if isinstance(row, dict) and "act" in row and isinstance(row.get("step_time_s"), (int, float)):
-                steps[row.get("step")] = row["step_time_s"]
+    for row in read_metrics(run_dir):  # drops a last line cut by a kill
+        if "act" in row and isinstance(row.get("step_time_s"), (int, float)):
+            steps[row.get("step")] = row["step_time_s"]
     episodes = 0.0
     for p in sorted(Path(eval_dir).glob("episodes/*/*.json")):
         try:

@@ -143,5 +143,23 @@ def _truncate_after(path: Path, step: int) -> None:
 
 
 def read_metrics(run: str | Path) -> list[dict]:
+    """RUN/metrics.jsonl as a list of records ([] when there is none). The last line of a run
+    killed mid-write can be cut off: it is dropped, since a resume rewrites it anyway
+    (`_truncate_after`). A malformed line anywhere else means the file was edited or mixed with
+    another run's, and raises a ValueError naming the line, instead of a bare JSON error."""
     p = Path(run) / "metrics.jsonl"
-    return [json.loads(x) for x in p.read_text().splitlines() if x.strip()] if p.is_file() else []
+    if not p.is_file():
+        return []
+    lines = [(i, x) for i, x in enumerate(p.read_text().splitlines(), 1) if x.strip()]
+    rows = []
+    for k, (i, x) in enumerate(lines):
+        try:
+            row = json.loads(x)
+        except json.JSONDecodeError as e:
+            if k == len(lines) - 1:
+                break  # a line cut by a kill
+            raise ValueError(f"{p}:{i}: not a JSON record ({e.msg}); metrics.jsonl holds one object per line") from None
+        if not isinstance(row, dict):
+            raise ValueError(f"{p}:{i}: a metrics record must be a JSON object, got {type(row).__name__}")  # noqa: TRY004 - bad file content, as above
+        rows.append(row)
+    return rows
