@@ -54,3 +54,30 @@ def test_the_cli_writes_json_markdown_and_plot_and_refuses_mixed_suites(tmp_path
     with pytest.raises(SystemExit):
         main(["curve", "--point", "many=glob", "--out", str(out)])
     assert "expected X=GLOB with a number X" in capsys.readouterr().err
+
+
+def test_a_point_can_be_one_model_of_a_compare_output(tmp_path):
+    """A published `eval compare` result whose runs are gone still makes a point, with the same
+    pooled row as the runs would give."""
+    from futureduet.eval.compare import compare
+
+    for i, k in enumerate((3, 1)):
+        _results(tmp_path / f"m_{i}", {"push": [True] * k + [False] * (10 - k), "drawer": [True] * (9 - i) + [False] * (1 + i)})
+    _results(tmp_path / "late_0", {"push": [True] * 5 + [False] * 5, "drawer": [True] * 10})
+    (tmp_path / "cmp").mkdir()
+    (tmp_path / "cmp" / "compare.json").write_text(json.dumps(compare([("ours", str(tmp_path / "m_*"))])))
+    from_runs = curve([(10.0, str(tmp_path / "m_*"))])["points"][0]
+    c = curve([(20.0, str(tmp_path / "late_0")), (10.0, f"{tmp_path / 'cmp'}#ours")], "demos per task")
+    assert [p["x"] for p in c["points"]] == [10.0, 20.0]
+    assert c["points"][0] == from_runs and c["points"][0]["pooled"]["successes"] == 21
+    assert "| 10 | 2 | 0.525 ± 0.11 |" in markdown(c)  # seeds 0.60 and 0.45
+    with pytest.raises(CompareError, match="has no model 'theirs'"):
+        curve([(10.0, f"{tmp_path / 'cmp' / 'compare.json'}#theirs")])
+    with pytest.raises(CompareError, match="is not a file"):
+        curve([(10.0, f"{tmp_path / 'nowhere.json'}#ours")])
+    _results(tmp_path / "other", {"push": [True]}, suite="mw10")
+    with pytest.raises(CompareError, match="different suites"):
+        curve([(1.0, str(tmp_path / "other")), (10.0, f"{tmp_path / 'cmp'}#ours")])
+    (tmp_path / "cmp" / "compare.json").write_text(json.dumps({"suite": "mw-quick", "setting": "clean", "tasks": []}))
+    with pytest.raises(CompareError, match="not an `eval compare` output"):
+        curve([(10.0, f"{tmp_path / 'cmp'}#ours")])

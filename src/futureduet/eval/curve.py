@@ -10,6 +10,10 @@ and tasks; unlike `eval compare`, points may use different evaluation seeds or e
 how many episodes each point has. Per point it gives the pooled success over all seeds' episodes
 with its 95% Wilson interval, mean ± sd over training seeds, and the per-task pooled rates.
 
+A point can also be one model of a committed `eval compare` output, `X=COMPARE.json#MODEL`: its
+pooled row is the same as `eval curve` computes from the runs, so a curve can reuse a published
+result whose run directories are gone (per-seed, per-task rates are then the ones compare kept).
+
 Writes CURVE/curve.json, CURVE/curve.md and CURVE/curve.png (mean success with Wilson whiskers,
 each training seed as a dot, thin lines per task, the target as a dashed line).
 """
@@ -20,6 +24,7 @@ import argparse
 from pathlib import Path
 
 from futureduet.eval.compare import CompareError, load_results, pool_runs, run_command
+from futureduet.json_files import read_json_object
 
 
 def curve(points: list[tuple[float, str]], x_label: str = "budget", target: float | None = None) -> dict:
@@ -27,14 +32,35 @@ def curve(points: list[tuple[float, str]], x_label: str = "budget", target: floa
         raise CompareError("give at least one --point X=GLOB")
     if len({x for x, _ in points}) != len(points):
         raise CompareError("two --point arguments share one budget; put both globs' runs under one point")
-    loaded = {x: load_results(pattern) for x, pattern in points}
+    loaded = {x: load_results(pattern) for x, pattern in points if "#" not in pattern}
+    pooled = {x: _compared_model(pattern) for x, pattern in points if "#" in pattern}
     kinds = {(r["suite"], r["setting"], tuple(sorted(r["tasks"]))) for runs in loaded.values() for _, r in runs}
+    kinds |= {kind for kind, _ in pooled.values()}
     if len(kinds) != 1:
         raise CompareError("the evaluations ran different suites, settings or tasks; a curve needs one of each")
     suite, setting, tasks = next(iter(kinds))
-    rows = [{"x": x, **pool_runs(loaded[x], tasks)} for x in sorted(loaded)]
+    rows = {x: pool_runs(runs, tasks) for x, runs in loaded.items()} | {x: row for x, (_, row) in pooled.items()}
+    rows = [{"x": x, **rows[x]} for x in sorted(rows)]
     return {"suite": suite, "setting": setting, "tasks": list(tasks), "x_label": x_label, "target": target,
             "points": rows}
+
+
+def _compared_model(spec: str) -> tuple[tuple, dict]:
+    """((suite, setting, tasks), pooled row) of MODEL in an `eval compare` output, from 'PATH#MODEL'."""
+    path, _, name = spec.rpartition("#")
+    f = Path(path) / "compare.json" if Path(path).is_dir() else Path(path)
+    if not f.is_file():
+        raise CompareError(f"'{spec}': {f} is not a file (expected COMPARE.json#MODEL, an `eval compare` output)")
+    c = read_json_object(f, CompareError)
+    if not {"suite", "setting", "tasks", "models"} <= set(c) or not isinstance(c["models"], dict):
+        raise CompareError(f"{f} is not an `eval compare` output (needs suite, setting, tasks, models)")
+    if name not in c["models"]:
+        raise CompareError(f"'{spec}': {f} has no model {name!r} (it has: {', '.join(c['models'])})")
+    row = c["models"][name]
+    need = {"runs", "tasks", "mean_success", "seed_means", "seed_sd", "pooled"}
+    if not need <= set(row) or set(row["tasks"]) != set(c["tasks"]):
+        raise CompareError(f"{f}: model {name!r} lacks {', '.join(sorted(need - set(row))) or 'per-task rows'}")
+    return (c["suite"], c["setting"], tuple(sorted(c["tasks"]))), row
 
 
 def _x(x: float) -> str:
@@ -107,7 +133,8 @@ def _point_arg(s: str) -> tuple[float, str]:
 def add_parser(sub) -> None:
     s = sub.add_parser("curve", help="success against a budget (steps, minutes, demos) from eval sim results")
     s.add_argument("--point", action="append", type=_point_arg, required=True, metavar="X=GLOB",
-                   help="a budget and the eval sim output directories of its models (one per training seed); repeat")
+                   help="a budget and the eval sim output directories of its models (one per training seed), "
+                   "or X=COMPARE.json#MODEL for one model of an `eval compare` output; repeat")
     s.add_argument("--x-label", default="budget", help="what X is, for the table and the plot")
     s.add_argument("--target", type=float, default=None, help="a success target to draw and check against")
     s.add_argument("--out", required=True, help="output directory (curve.json, curve.md, curve.png)")
