@@ -32,15 +32,19 @@ def curve(points: list[tuple[float, str]], x_label: str = "budget", target: floa
         raise CompareError("give at least one --point X=GLOB")
     if len({x for x, _ in points}) != len(points):
         raise CompareError("two --point arguments share one budget; put both globs' runs under one point")
-    loaded = {x: load_results(pattern) for x, pattern in points if "#" not in pattern}
-    pooled = {x: _compared_model(pattern) for x, pattern in points if "#" in pattern}
+    loaded, pooled = {}, {}  # budget -> eval sim runs; budget -> a row already pooled by `eval compare`
+    for x, pattern in points:
+        if "#" in pattern:
+            pooled[x] = _compared_model(pattern)
+        else:
+            loaded[x] = load_results(pattern)
     kinds = {(r["suite"], r["setting"], tuple(sorted(r["tasks"]))) for runs in loaded.values() for _, r in runs}
     kinds |= {kind for kind, _ in pooled.values()}
     if len(kinds) != 1:
         raise CompareError("the evaluations ran different suites, settings or tasks; a curve needs one of each")
     suite, setting, tasks = next(iter(kinds))
-    rows = {x: pool_runs(runs, tasks) for x, runs in loaded.items()} | {x: row for x, (_, row) in pooled.items()}
-    rows = [{"x": x, **rows[x]} for x in sorted(rows)]
+    by_x = {x: pool_runs(runs, tasks) for x, runs in loaded.items()} | {x: row for x, (_, row) in pooled.items()}
+    rows = [{"x": x, **by_x[x]} for x in sorted(by_x)]
     return {"suite": suite, "setting": setting, "tasks": list(tasks), "x_label": x_label, "target": target,
             "points": rows}
 
