@@ -192,3 +192,30 @@ def test_batched_episodes_are_the_episodes_run_one_by_one(tmp_path):
             [(r["task"], r["seed"], r["success"], r["length"]) for r in one]
         for a, b in zip(got, one):
             assert a["progress"] == pytest.approx(b["progress"], rel=1e-2, abs=1e-3)
+
+
+def test_render_size_follows_the_checkpoint_and_views_are_resized(tmp_path):
+    # A 96 px main view beside 64 px wrist views (trained on data rendered at 96 for all cameras):
+    # eval renders at the checkpoint's main side and the policy resizes the wrist view itself.
+    from futureduet.eval.sim_eval import EvalConfig, resolve_image_size, run_eval
+    from futureduet.policy.testing import make_tiny_checkpoint
+
+    ckpt = make_tiny_checkpoint(tmp_path / "c96", "tiny", main_image_size=(96, 96))
+    assert resolve_image_size(str(ckpt), None, None) == 96
+    assert resolve_image_size(str(ckpt), None, 128) == 128  # an explicit --image-size wins
+    open_spec = {"input_spec": {"observation/image": {"shape": [None, None, 3], "dtype": "uint8"}}}
+    assert resolve_image_size("ws://h:1", open_spec, None) == 64
+    fixed = {"input_spec": {"observation/image": {"shape": [80, 80, 3], "dtype": "uint8"}}}
+    assert resolve_image_size("ws://h:1", fixed, None) == 80
+    with pytest.raises(ValueError, match="--image-size must be >= 1"):
+        resolve_image_size(str(ckpt), None, 0)
+    wide = make_tiny_checkpoint(tmp_path / "wide", "tiny", main_image_size=(64, 96))
+    with pytest.raises(ValueError, match="64x96.*pass --image-size"):
+        resolve_image_size(str(wide), None, None)
+
+    out = tmp_path / "ev"
+    summary = run_eval(EvalConfig(policy=str(ckpt), suite="mw-quick", tasks=("drawer-close",), episodes=1,
+                                  out=str(out), videos=0, progress=False))
+    saved = json.loads((out / "results.json").read_text())
+    assert saved["image_size"] == 96 and saved["tasks"]["drawer-close"]["episodes"] == 1
+    assert summary["mean_success"] in (0.0, 1.0)

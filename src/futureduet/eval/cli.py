@@ -27,7 +27,9 @@ def _parser() -> argparse.ArgumentParser:
                         "(plain WebsocketClientPolicy: one query per replan, no extensions)")
     s.add_argument("--out", required=True, help="output directory (re-running resumes)")
     s.add_argument("--workers", type=int, default=1)
-    s.add_argument("--image-size", type=int, default=64)
+    s.add_argument("--image-size", type=int, default=None,
+                   help="square render side of every camera (default: the policy's main image side, else 64); "
+                        "a checkpoint resizes each view to its own size with the training rule")
     s.add_argument("--tasks", default="", help="comma-separated subset of the suite's tasks")
     s.add_argument("--replan-steps", type=int, default=None,
                    help="actions executed per policy call (default: the policy's metadata)")

@@ -2,7 +2,11 @@
 
 Policy argument:
 * `expert`: the scripted experts (privileged upper bound; also tests the harness);
-* a checkpoint directory: `futureduet.policy.Policy.from_pretrained(dir)`, loaded in each worker;
+* a checkpoint directory: `futureduet.policy.Policy.from_pretrained(dir)`, loaded in each worker
+  with `any_image_size=True`: the suite renders every camera at one size (`--image-size`, default
+  the checkpoint's main image side) and the policy resizes each view to its config size with the
+  training rule, as training resized the dataset's frames (e.g. a 96 px main view beside 64 px
+  wrist views, both recorded at 96 by `sim demos --image-size 96`);
 * `ws://host:port`: an openpi-compatible websocket server (`futureduet serve`).
 The policy's metadata (input_spec, action_shape, replan_steps) is checked against the suite at
 start; a mismatch fails before any episode runs, naming both shapes.
@@ -25,7 +29,7 @@ import socket
 import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from multiprocessing import get_context
 from pathlib import Path
 from urllib.parse import urlparse
@@ -50,7 +54,7 @@ class EvalConfig:
     seed: int = EVAL_SEED_BASE
     out: str = "outputs/eval"
     workers: int = 1
-    image_size: int = 64
+    image_size: int | None = None  # square render side of every camera; None: resolve_image_size
     tasks: tuple[str, ...] = ()
     replan_steps: int | None = None  # None: the policy's own metadata["replan_steps"]
     num_steps: int | None = None  # flow (Euler) steps per chunk; None: the checkpoint's config
@@ -147,8 +151,31 @@ def load_policy(policy: str, env=None, client: str = "exact", num_steps: int | N
     from futureduet.policy import Policy  # lazy: the task side never needs the model stack
 
     torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
-    pol = Policy.from_pretrained(policy, num_steps=num_steps, compile=compile)
+    pol = Policy.from_pretrained(policy, num_steps=num_steps, compile=compile, any_image_size=True)
     return pol, dict(pol.metadata)
+
+
+def resolve_image_size(policy: str, meta: dict | None, requested: int | None) -> int:
+    """The side the suite renders at: `requested`, else the policy's main image side (a checkpoint's
+    config, a server's fixed input spec), else 64 (the expert, a server that takes any size)."""
+    if requested is not None:
+        if requested < 1:
+            raise ValueError(f"--image-size must be >= 1 (got {requested})")
+        return int(requested)
+    kind = policy_kind(policy)
+    if kind == "checkpoint":
+        from futureduet.configs.overrides import load_config
+
+        h, w = load_config(policy).main_image_size
+    else:
+        shape = ((meta or {}).get("input_spec") or {}).get("observation/image", {}).get("shape") or [None, None]
+        h, w = shape[0], shape[1]
+        if h is None or w is None:
+            return 64
+    if int(h) != int(w):
+        raise ValueError(f"the policy's main image is {h}x{w}; the embedded suites render square images: "
+                         "pass --image-size (the views are resized to the policy's sizes)")
+    return int(h)
 
 
 def check_policy_matches(meta: dict, suite: SuiteSpec, image_size: int) -> None:
@@ -350,10 +377,13 @@ def run_eval(cfg: EvalConfig) -> dict:
     if cfg.batch > 1 and cfg.compile:
         raise ValueError("--batch and --compile do not combine (the compiled step is built for one batch "
                          "size); choose one")
+    meta = None
     if kind != "expert":  # check the policy once here (eager: compiling is lazy), before any worker starts
         pol, meta = load_policy(cfg.policy, client=cfg.client, num_steps=cfg.num_steps)
-        check_policy_matches(meta, suite, cfg.image_size)
         del pol
+    cfg = replace(cfg, image_size=resolve_image_size(cfg.policy, meta, cfg.image_size))
+    if meta is not None:
+        check_policy_matches(meta, suite, cfg.image_size)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     check_resume_settings(out, cfg)
