@@ -85,3 +85,38 @@ def test_summary_reads_each_comparison_and_refuses_mixed_pairs(tmp_path, capsys)
     capsys.readouterr()
     assert main(["summary", "--cell", f"three={tmp_path / 'three'}", "--out", str(out)]) == 2
     assert "compares 3 models" in capsys.readouterr().err
+
+
+def test_a_model_of_an_earlier_comparison_is_compared_on_its_pooled_row(tmp_path):
+    # A committed compare.json can stand for a model whose run directories are gone.
+    _results(tmp_path / "a0", {"push": [True] * 9 + [False], "drawer": [True] * 10})
+    _results(tmp_path / "a1", {"push": [True] * 7 + [False] * 3, "drawer": [True] * 10})
+    _results(tmp_path / "b0", {"push": [False] * 10, "drawer": [True] * 2 + [False] * 8})
+    first = compare([("a", str(tmp_path / "a*")), ("b", str(tmp_path / "b0"))])
+    assert first["task_seeds"]["push"] == list(range(1000000, 1000010))
+    (tmp_path / "c1").mkdir()
+    (tmp_path / "c1" / "compare.json").write_text(json.dumps(first))
+    again = compare([("b", str(tmp_path / "b0")), ("a", f"{tmp_path / 'c1'}#a")])
+    assert again["models"]["a"] == first["models"]["a"] and again["seeds_not_recorded"] == []
+    assert again["differences"]["b - a"]["mean_diff"] == pytest.approx(-first["differences"]["a - b"]["mean_diff"])
+    # Other seeds than the runs it meets: refused, as for run directories.
+    _results(tmp_path / "x0", {"push": [True] * 10, "drawer": [True] * 10},
+             seeds={"push": list(range(10)), "drawer": list(range(10))})
+    with pytest.raises(CompareError, match="seeds-from"):
+        compare([("x", str(tmp_path / "x0")), ("a", f"{tmp_path / 'c1'}#a")])
+    # An older compare.json without its seeds: matched on episode counts, and flagged.
+    old = {k: v for k, v in first.items() if k not in ("task_seeds", "seeds_not_recorded")}
+    (tmp_path / "c0.json").write_text(json.dumps(old))
+    loose = compare([("b", str(tmp_path / "b0")), ("a", f"{tmp_path / 'c0.json'}#a")])
+    assert loose["seeds_not_recorded"] == ["a"]
+    assert loose["differences"]["b - a"]["mean_diff"] == again["differences"]["b - a"]["mean_diff"]
+    from futureduet.eval.compare import markdown
+
+    assert "not seed by seed" in markdown(loose)
+    _results(tmp_path / "y0", {"push": [True] * 5, "drawer": [True] * 5})  # 5 episodes per task, not 10
+    with pytest.raises(CompareError, match="seeds-from"):
+        compare([("y", str(tmp_path / "y0")), ("a", f"{tmp_path / 'c0.json'}#a")])
+    with pytest.raises(CompareError, match="has no model 'z'"):
+        compare([("b", str(tmp_path / "b0")), ("z", f"{tmp_path / 'c1'}#z")])
+    with pytest.raises(CompareError, match="records its evaluation seeds"):
+        compare([("a", f"{tmp_path / 'c0.json'}#a")])

@@ -16,6 +16,12 @@ two independent proportions, combined as the mean of the task differences with t
 added in quadrature (tasks are independent episodes). An ordering is called "separated" only
 when that interval excludes 0.
 
+A model can also be one model of an earlier comparison, `--model NAME=COMPARE.json#MODEL` (its
+run directories may be gone): its pooled row is used as it is, and it must have met the same
+episodes, which compare.json records as `task_seeds`. A compare.json written before that field is
+matched on suite, setting, tasks and episodes per task and run, and the output lists it under
+`seeds_not_recorded` (the table says so too).
+
 Writes CMP/compare.json, CMP/compare.md and CMP/compare.png (per-task bars with Wilson whiskers).
 """
 
@@ -96,17 +102,60 @@ def combine_task_differences(parts: list[tuple[float, float, float]]) -> tuple[f
     return d, (lo, hi)
 
 
+def compared_model(spec: str) -> tuple[tuple, dict, dict | None, int | None]:
+    """One model of an `eval compare` output, from 'PATH#MODEL': ((suite, setting, sorted tasks),
+    its pooled row, its per-task seeds (None in outputs written before compare kept them), and its
+    episodes per task and run)."""
+    path, _, name = spec.rpartition("#")
+    f = Path(path) / "compare.json" if Path(path).is_dir() else Path(path)
+    if not f.is_file():
+        raise CompareError(f"'{spec}': {f} is not a file (expected COMPARE.json#MODEL, an `eval compare` output)")
+    c = read_json_object(f, CompareError)
+    if not {"suite", "setting", "tasks", "models"} <= set(c) or not isinstance(c["models"], dict):
+        raise CompareError(f"{f} is not an `eval compare` output (needs suite, setting, tasks, models)")
+    if name not in c["models"]:
+        raise CompareError(f"'{spec}': {f} has no model {name!r} (it has: {', '.join(c['models'])})")
+    row = c["models"][name]
+    need = {"runs", "tasks", "mean_success", "seed_means", "seed_sd", "pooled"}
+    if not need <= set(row) or set(row["tasks"]) != set(c["tasks"]):
+        raise CompareError(f"{f}: model {name!r} lacks {', '.join(sorted(need - set(row))) or 'per-task rows'}")
+    return ((c["suite"], c["setting"], tuple(sorted(c["tasks"]))), row, c.get("task_seeds"),
+            c.get("episodes_per_task_per_run"))
+
+
 def compare(models: list[tuple[str, str]]) -> dict:
+    """`models`: (name, GLOB of eval sim outputs) or (name, 'COMPARE.json#MODEL', a model of an
+    earlier comparison whose run directories may be gone). Every model must have met the same
+    episodes: the same per-task seeds, or, for a compare.json written before compare kept its
+    seeds, the same suite, setting, tasks and episodes per task and run (flagged in the output)."""
     if len(models) < 1:
         raise CompareError("give at least one --model NAME=GLOB")
-    loaded = {name: load_results(pattern) for name, pattern in models}
+    loaded = {name: load_results(pattern) for name, pattern in models if "#" not in pattern}
+    published = {name: compared_model(pattern) for name, pattern in models if "#" in pattern}
     keys = {_episodes_key(r) for runs in loaded.values() for _, r in runs}
-    if len(keys) != 1:
+    keys |= {(k[0], k[1], tuple((t, tuple(seeds[t])) for t in sorted(seeds))) for k, _, seeds, _ in published.values()
+             if seeds is not None}
+    per_run = {len(s) for k in keys for _, s in k[2]} | {n for _, _, seeds, n in published.values() if seeds is None}
+    kinds = {(k[0], k[1], tuple(t for t, _ in k[2])) for k in keys} | {k for k, *_ in published.values()}
+    if len(keys) > 1 or len(kinds) != 1 or len(per_run) != 1:
         raise CompareError("the evaluations ran different suites, settings, tasks or seeds; re-run them with "
                            "`eval sim --seeds-from ONE/results.json` so every model meets the same episodes")
-    suite, setting, task_seeds = next(iter(keys))
-    tasks = [t for t, _ in task_seeds]
-    table = {name: pool_runs(runs, tasks) for name, runs in loaded.items()}
+    (suite, setting, tasks), = kinds
+    unverified = [name for name, (_, _, seeds, _) in published.items() if seeds is None]
+    if not keys:
+        raise CompareError("no model records its evaluation seeds; give at least one NAME=GLOB of eval sim outputs")
+    task_seeds = {t: list(s) for t, s in next(iter(keys))[2]}
+    table = {}
+    for name, _ in models:
+        if name in loaded:
+            table[name] = pool_runs(loaded[name], tasks)
+        else:
+            row = published[name][1]
+            if name in unverified and any(
+                    row["tasks"][t]["episodes"] != len(row["runs"]) * len(task_seeds[t]) for t in tasks):
+                raise CompareError(f"model {name!r}: its episodes per task are not {len(row['runs'])} runs x "
+                                   f"{len(task_seeds[tasks[0]])} seeds, so it did not meet the same episodes")
+            table[name] = row
     first = models[0][0]
     diffs = {}
     for name in list(table)[1:]:
@@ -116,8 +165,9 @@ def compare(models: list[tuple[str, str]]) -> dict:
         d, (lo, hi) = combine_task_differences(parts)
         diffs[f"{first} - {name}"] = {"mean_diff": d, "ci95": [lo, hi], "separated": lo > 0 or hi < 0,
                                       "per_task": {t: {"diff": p[0], "ci95": [p[1], p[2]]} for t, p in zip(tasks, parts)}}
-    return {"suite": suite, "setting": setting, "tasks": tasks,
-            "episodes_per_task_per_run": len(task_seeds[0][1]), "models": table, "differences": diffs}
+    return {"suite": suite, "setting": setting, "tasks": list(tasks),
+            "episodes_per_task_per_run": len(task_seeds[tasks[0]]), "task_seeds": task_seeds,
+            "seeds_not_recorded": unverified, "models": table, "differences": diffs}
 
 
 def _cell(v: dict) -> str:
@@ -145,6 +195,9 @@ def markdown(c: dict) -> str:
         verdict = "separated" if d["separated"] else "not separated (interval contains 0)"
         lines += ["", (f"Difference {pair}: {d['mean_diff']:+.3f}, 95% CI [{d['ci95'][0]:+.3f}, {d['ci95'][1]:+.3f}] "
                       f"(Newcombe per task, combined): {verdict}.")]
+    for name in c.get("seeds_not_recorded") or []:
+        lines += ["", (f"({name}: from a compare.json written before compare kept its seeds; it is matched on "
+                      "suite, setting, tasks and episodes per task and run, not seed by seed.)")]
     return "\n".join(lines) + "\n"
 
 
@@ -188,14 +241,15 @@ def labelled_arg(flag: str, form: str, example: str):
     return parse
 
 
-_model_arg = labelled_arg("--model", "NAME=GLOB", "futureduet='runs/fd_s*/eval'")
+_model_arg = labelled_arg("--model", "NAME=GLOB or NAME=COMPARE.json#MODEL", "futureduet='runs/fd_s*/eval'")
 
 
 def add_parser(sub) -> None:
     s = sub.add_parser("compare", help="models side by side from their eval sim results, with intervals")
     s.add_argument("--model", action="append", type=_model_arg, required=True, metavar="NAME=GLOB",
-                   help="a model and its eval sim output directories (one per training seed); repeat; "
-                        "differences are taken against the first")
+                   help="a model and its eval sim output directories (one per training seed), or one model "
+                        "of an earlier compare output (COMPARE.json#MODEL); repeat; differences are taken "
+                        "against the first")
     s.add_argument("--out", required=True, help="output directory (compare.json, compare.md, compare.png)")
 
 

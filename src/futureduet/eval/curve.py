@@ -23,8 +23,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from futureduet.eval.compare import CompareError, load_results, pool_runs, run_command
-from futureduet.json_files import read_json_object
+from futureduet.eval.compare import CompareError, compared_model, load_results, pool_runs, run_command
 
 
 def curve(points: list[tuple[float, str]], x_label: str = "budget", target: float | None = None) -> dict:
@@ -35,7 +34,8 @@ def curve(points: list[tuple[float, str]], x_label: str = "budget", target: floa
     loaded, pooled = {}, {}  # budget -> eval sim runs; budget -> a row already pooled by `eval compare`
     for x, pattern in points:
         if "#" in pattern:
-            pooled[x] = _compared_model(pattern)
+            kind, row, _, _ = compared_model(pattern)
+            pooled[x] = (kind, row)
         else:
             loaded[x] = load_results(pattern)
     kinds = {(r["suite"], r["setting"], tuple(sorted(r["tasks"]))) for runs in loaded.values() for _, r in runs}
@@ -47,24 +47,6 @@ def curve(points: list[tuple[float, str]], x_label: str = "budget", target: floa
     rows = [{"x": x, **by_x[x]} for x in sorted(by_x)]
     return {"suite": suite, "setting": setting, "tasks": list(tasks), "x_label": x_label, "target": target,
             "points": rows}
-
-
-def _compared_model(spec: str) -> tuple[tuple, dict]:
-    """((suite, setting, tasks), pooled row) of MODEL in an `eval compare` output, from 'PATH#MODEL'."""
-    path, _, name = spec.rpartition("#")
-    f = Path(path) / "compare.json" if Path(path).is_dir() else Path(path)
-    if not f.is_file():
-        raise CompareError(f"'{spec}': {f} is not a file (expected COMPARE.json#MODEL, an `eval compare` output)")
-    c = read_json_object(f, CompareError)
-    if not {"suite", "setting", "tasks", "models"} <= set(c) or not isinstance(c["models"], dict):
-        raise CompareError(f"{f} is not an `eval compare` output (needs suite, setting, tasks, models)")
-    if name not in c["models"]:
-        raise CompareError(f"'{spec}': {f} has no model {name!r} (it has: {', '.join(c['models'])})")
-    row = c["models"][name]
-    need = {"runs", "tasks", "mean_success", "seed_means", "seed_sd", "pooled"}
-    if not need <= set(row) or set(row["tasks"]) != set(c["tasks"]):
-        raise CompareError(f"{f}: model {name!r} lacks {', '.join(sorted(need - set(row))) or 'per-task rows'}")
-    return (c["suite"], c["setting"], tuple(sorted(c["tasks"]))), row
 
 
 def _x(x: float) -> str:
