@@ -123,15 +123,9 @@ def compared_model(spec: str) -> tuple[tuple, dict, dict | None, int | None]:
             c.get("episodes_per_task_per_run"))
 
 
-def compare(models: list[tuple[str, str]]) -> dict:
-    """`models`: (name, GLOB of eval sim outputs) or (name, 'COMPARE.json#MODEL', a model of an
-    earlier comparison whose run directories may be gone). Every model must have met the same
-    episodes: the same per-task seeds, or, for a compare.json written before compare kept its
-    seeds, the same suite, setting, tasks and episodes per task and run (flagged in the output)."""
-    if len(models) < 1:
-        raise CompareError("give at least one --model NAME=GLOB")
-    loaded = {name: load_results(pattern) for name, pattern in models if "#" not in pattern}
-    published = {name: compared_model(pattern) for name, pattern in models if "#" in pattern}
+def _shared_episodes(loaded: dict, published: dict) -> tuple[str, str, tuple, dict, list[str]]:
+    """(suite, setting, tasks, task_seeds, names matched without seeds) of the episodes every model
+    met, or CompareError. `loaded`: name -> eval sim runs; `published`: name -> `compared_model`."""
     keys = {_episodes_key(r) for runs in loaded.values() for _, r in runs}
     keys |= {(k[0], k[1], tuple((t, tuple(seeds[t])) for t in sorted(seeds))) for k, _, seeds, _ in published.values()
              if seeds is not None}
@@ -141,21 +135,29 @@ def compare(models: list[tuple[str, str]]) -> dict:
         raise CompareError("the evaluations ran different suites, settings, tasks or seeds; re-run them with "
                            "`eval sim --seeds-from ONE/results.json` so every model meets the same episodes")
     (suite, setting, tasks), = kinds
-    unverified = [name for name, (_, _, seeds, _) in published.items() if seeds is None]
     if not keys:
         raise CompareError("no model records its evaluation seeds; give at least one NAME=GLOB of eval sim outputs")
     task_seeds = {t: list(s) for t, s in next(iter(keys))[2]}
-    table = {}
-    for name, _ in models:
-        if name in loaded:
-            table[name] = pool_runs(loaded[name], tasks)
-        else:
-            row = published[name][1]
-            if name in unverified and any(
-                    row["tasks"][t]["episodes"] != len(row["runs"]) * len(task_seeds[t]) for t in tasks):
-                raise CompareError(f"model {name!r}: its episodes per task are not {len(row['runs'])} runs x "
-                                   f"{len(task_seeds[tasks[0]])} seeds, so it did not meet the same episodes")
-            table[name] = row
+    unverified = [name for name, (_, _, seeds, _) in published.items() if seeds is None]
+    for name in unverified:  # no seeds to compare: its pooled episodes must be runs x the seeds per run
+        row = published[name][1]
+        if any(row["tasks"][t]["episodes"] != len(row["runs"]) * len(task_seeds[t]) for t in tasks):
+            raise CompareError(f"model {name!r}: its episodes per task are not {len(row['runs'])} runs x "
+                               f"{len(task_seeds[tasks[0]])} seeds, so it did not meet the same episodes")
+    return suite, setting, tasks, task_seeds, unverified
+
+
+def compare(models: list[tuple[str, str]]) -> dict:
+    """`models`: (name, GLOB of eval sim outputs) or (name, 'COMPARE.json#MODEL', a model of an
+    earlier comparison whose run directories may be gone). Every model must have met the same
+    episodes: the same per-task seeds, or, for a compare.json written before compare kept its
+    seeds, the same suite, setting, tasks and episodes per task and run (flagged in the output)."""
+    if len(models) < 1:
+        raise CompareError("give at least one --model NAME=GLOB")
+    loaded = {name: load_results(pattern) for name, pattern in models if "#" not in pattern}
+    published = {name: compared_model(pattern) for name, pattern in models if "#" in pattern}
+    suite, setting, tasks, task_seeds, unverified = _shared_episodes(loaded, published)
+    table = {name: pool_runs(loaded[name], tasks) if name in loaded else published[name][1] for name, _ in models}
     first = models[0][0]
     diffs = {}
     for name in list(table)[1:]:
