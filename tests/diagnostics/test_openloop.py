@@ -71,3 +71,39 @@ def test_split_comes_from_the_run_and_bad_input_is_one_line(quick_demos, tiny_ch
     assert main(["openloop", "--checkpoint", str(tiny_checkpoint), "--data", str(data), "--out", str(tmp_path / "e"),
                  "--episodes-per-task", "0"]) == 2
     assert "--episodes-per-task must be >= 1" in capsys.readouterr().err
+
+
+def test_swap_views_shows_each_episode_another_episodes_frames(quick_demos, tiny_policy, tiny_checkpoint, tmp_path):
+    from futureduet.diagnostics.openloop import swapped_keys, view_donors
+
+    data, _ = quick_demos
+    ds = LeRobotDataset(data)
+    cfg = tiny_policy.config
+    assert swapped_keys(cfg, "none") == set() and swapped_keys(cfg, "main") == {"observation.images.main"}
+    assert swapped_keys(cfg, "wrist") == {"observation.images.wrist"}
+    assert swapped_keys(cfg, "all") == {"observation.images.main", "observation.images.wrist"}
+    with pytest.raises(ValueError, match="--swap-views 'both'"):
+        swapped_keys(cfg, "both")
+    assert view_donors({"t": [3, 5, 9]}, [("t", 3), ("t", 9)]) == {3: 5, 9: 3}  # next by index, cyclic
+    # Swapping the main view only: the policy sees episode b's main frames (its last one past its
+    # end), episode a's wrist frames, state and prompt; the recorded actions stay episode a's.
+    a, b = ds.episodes[0].index, ds.episodes[1].index
+    pred, true = episode_rows(tiny_policy.new_session(seed=3), ds, a, replan=8, donor=b,
+                              swapped={"observation.images.main"})
+    fresh = tiny_policy.new_session(seed=3)
+    fresh.reset()
+    obs = {"observation/image": ds.frames(b, "observation.images.main", [0])[0],
+           "observation/wrist_image": ds.frames(a, "observation.images.wrist", [0])[0],
+           "observation/state": ds.vector(a, "observation.state")[0], "prompt": ds.task(a)}
+    np.testing.assert_allclose(pred[:8], fresh._s.normalizer.normalize("action", fresh.infer(obs)["actions"][:8]),
+                               rtol=0, atol=1e-6)
+    own, _ = episode_rows(tiny_policy.new_session(seed=3), ds, a, replan=8)
+    assert not np.allclose(pred, own)  # the random-weight model does read the view it is shown
+    np.testing.assert_allclose(true, fresh._s.normalizer.normalize("action", ds.vector(a, "action")), atol=1e-6)
+    # The fixture holds one episode per task: there is no other episode to take the views from.
+    with pytest.raises(ValueError, match="needs >= 2 episodes of every task"):
+        run_openloop(OpenLoopConfig(checkpoint=str(tiny_checkpoint), data=str(data), out=str(tmp_path),
+                                    episodes_per_task=1, swap_views="main", progress=False))
+    res = run_openloop(OpenLoopConfig(checkpoint=str(tiny_checkpoint), data=str(data), out=str(tmp_path),
+                                      episodes_per_task=1, progress=False))
+    assert res["swap_views"] == "none" and res["view_donors"] == {}

@@ -50,6 +50,11 @@ class VideoDiTConfig:
     # Local directory of a diffusers `WanTransformer3DModel` (e.g. the `transformer/` folder of
     # Wan-AI/Wan2.2-TI2V-5B-Diffusers). None: random initialisation.
     pretrained_path: str | None = None
+    # Add an absolute 2-D position signal to every token after the patch embedding (Fourier
+    # features of the token's normalised row/column through a zero-initialised linear map, so a
+    # pretrained Wan starts out unchanged). Wan has RoPE only: attention sees relative offsets but
+    # the values the action expert reads carry no "where". Off: Fast-WAM / Wan (docs/recipe.md).
+    position_features: bool = False
 
     @property
     def inner_dim(self) -> int:

@@ -43,6 +43,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="label of the episodes; auto: 'train' if the run's train_config.json names --data")
     o.add_argument("--seed", type=int, default=0, help="the policy's noise seed")
     o.add_argument("--steps", type=int, default=None, help="flow steps (default: the checkpoint's)")
+    o.add_argument("--swap-views", default="none", choices=("none", "main", "wrist", "all"),
+                   help="show each episode these cameras' frames from the next episode of its task "
+                        "(state and prompt kept): how much the chunks read the scene")
     o.add_argument("--no-progress", action="store_true")
     return p
 
@@ -52,7 +55,8 @@ def _openloop(args) -> int:
 
     cfg = OpenLoopConfig(checkpoint=args.checkpoint, data=args.data, out=args.out,
                          episodes_per_task=args.episodes_per_task, replan_steps=args.replan_steps,
-                         split=args.split, seed=args.seed, num_steps=args.steps, progress=not args.no_progress)
+                         split=args.split, seed=args.seed, num_steps=args.steps, swap_views=args.swap_views,
+                         progress=not args.no_progress)
     try:
         result = run_openloop(cfg)
     except (ValueError, FileNotFoundError) as e:  # DataError is a ValueError

@@ -11,6 +11,12 @@ Error unit: mean squared error in the checkpoint's normalised action space (norm
 or [-1, 1] per dimension), so dimensions of different units weigh alike. Baselines on the same
 rows: `mean_action` predicts the training data's mean action (norm_stats' mean) at every step;
 `task_mean` predicts the mean action of the evaluated episodes of that task (an oracle constant).
+
+Scene reliance (`--swap-views main|wrist|all`): each episode is replayed with the camera frames of
+another episode of the same task (the next one by index, cyclically; its last frame repeated past
+its end), proprioception and prompt kept. A policy that reads the objects' placement from a view
+gets worse by as much as that placement matters; one that ignores the view scores the same. It is
+the cheap stand-in for training a proprioception-only baseline.
 """
 
 from __future__ import annotations
@@ -38,7 +44,32 @@ class OpenLoopConfig:
     split: str = "auto"  # "train", "held-out", or "auto" (from the run's train_config.json)
     seed: int = 0  # the policy's noise seed (reset at every episode)
     num_steps: int | None = None  # flow steps (default: the checkpoint's)
+    swap_views: str = "none"  # "none", "main", "wrist" or "all": views taken from another episode
     progress: bool = True
+
+
+SWAP_CHOICES = ("none", "main", "wrist", "all")
+
+
+def swapped_keys(cfg, swap: str) -> set[str]:
+    """The dataset camera keys whose frames come from another episode under `--swap-views swap`."""
+    if swap not in SWAP_CHOICES:
+        raise ValueError(f"--swap-views '{swap}': expected one of {', '.join(SWAP_CHOICES)}")
+    main, wrists = cfg.main_camera_key, [k for k in camera_key_map(cfg) if k != cfg.main_camera_key]
+    return {"none": set(), "main": {main}, "wrist": set(wrists), "all": {main, *wrists}}[swap]
+
+
+def view_donors(by_task: dict[str, list[int]], evaluated: list[tuple[str, int]]) -> dict[int, int]:
+    """episode -> the episode of the same task whose views it is shown: the next one by index,
+    cyclically over all of the task's episodes in the dataset."""
+    donors = {}
+    for task, ep in evaluated:
+        eps = by_task[task]
+        if len(eps) < 2:
+            raise ValueError(f"--swap-views needs >= 2 episodes of every task; '{task}' has {len(eps)} "
+                             f"in the dataset")
+        donors[ep] = eps[(eps.index(ep) + 1) % len(eps)]
+    return donors
 
 
 def training_data_of(checkpoint: Path) -> Path | None:
@@ -80,12 +111,14 @@ def _mean_action(policy, action_dim: int) -> np.ndarray:
     return _normalise(policy, np.asarray(norm.stats["action"].mean, dtype=np.float32)[None])[0]
 
 
-def episode_rows(policy, ds: LeRobotDataset, ep: int, replan: int) -> tuple[np.ndarray, np.ndarray]:
+def episode_rows(policy, ds: LeRobotDataset, ep: int, replan: int, *, donor: int | None = None,
+                 swapped: frozenset[str] | set[str] = frozenset()) -> tuple[np.ndarray, np.ndarray]:
     """(predicted, recorded) normalised actions, each (N, A): the first `replan` actions of every
-    chunk (cut at the episode end) against the dataset's actions at the same frames."""
+    chunk (cut at the episode end) against the dataset's actions at the same frames. The camera
+    keys in `swapped` show episode `donor`'s frames instead (its last frame past its end)."""
     cfg = policy.config
     keys = camera_key_map(cfg)
-    images = {pk: ds.frames(ep, dk) for dk, pk in keys.items()}
+    images = {pk: ds.frames(donor if dk in swapped else ep, dk) for dk, pk in keys.items()}
     states = ds.vector(ep, cfg.state_key)
     actions = ds.vector(ep, cfg.action_key)
     task = ds.task(ep)
@@ -93,7 +126,7 @@ def episode_rows(policy, ds: LeRobotDataset, ep: int, replan: int) -> tuple[np.n
     policy.reset()
     pred, true = [], []
     for t in range(length):
-        obs = {pk: images[pk][t] for pk in images}
+        obs = {pk: images[pk][min(t, len(images[pk]) - 1)] for pk in images}
         obs[STATE_KEY] = states[t]
         obs[PROMPT_KEY] = task
         if t % replan:
@@ -122,6 +155,7 @@ def run_openloop(cfg: OpenLoopConfig) -> dict:
     if missing:
         raise ValueError(f"{cfg.data} has no feature {missing[0]!r}, which checkpoint '{pcfg.name}' reads; "
                          f"dataset features: {sorted(ds.features)}")
+    swapped = swapped_keys(pcfg, cfg.swap_views)
     replan = int(cfg.replan_steps or policy.metadata["replan_steps"])
     if replan < 1:
         raise ValueError(f"--replan-steps must be >= 1, got {replan}")
@@ -133,9 +167,10 @@ def run_openloop(cfg: OpenLoopConfig) -> dict:
     from tqdm import tqdm
 
     todo = [(t, e) for t, eps in sorted(by_task.items()) for e in eps[: cfg.episodes_per_task]]
+    donors = view_donors(by_task, todo) if swapped else {}
     rows: dict[str, tuple[list, list, list]] = {}
     for task, ep in tqdm(todo, desc="openloop", unit="ep", disable=not cfg.progress):
-        pred, true = episode_rows(policy, ds, ep, replan)
+        pred, true = episode_rows(policy, ds, ep, replan, donor=donors.get(ep), swapped=swapped)
         p, t_, e_ = rows.setdefault(task, ([], [], []))
         p.append(pred)
         t_.append(true)
@@ -156,6 +191,7 @@ def run_openloop(cfg: OpenLoopConfig) -> dict:
     result = {
         "checkpoint": cfg.checkpoint, "data": cfg.data, "split": split, "replan_steps": replan,
         "episodes_per_task": cfg.episodes_per_task, "seed": cfg.seed,
+        "swap_views": cfg.swap_views, "view_donors": {str(k): v for k, v in donors.items()},
         "num_inference_steps": policy.metadata["num_inference_steps"],
         "unit": "MSE of normalised actions (norm_stats.json), first replan_steps actions of each chunk",
         "tasks": tasks,
@@ -170,8 +206,11 @@ def run_openloop(cfg: OpenLoopConfig) -> dict:
 
 
 def markdown(result: dict) -> str:
+    swap = result.get("swap_views", "none")
+    shown = "" if swap == "none" else (f" Views swapped: **{swap}** (each episode shown the {swap} camera frames "
+                                       f"of the next episode of its task).")
     lines = [f"### Open-loop action error — `{result['checkpoint']}` on `{result['data']}` ({result['split']} episodes)",
-             "", f"{result['unit']}; replan {result['replan_steps']}, {result['num_inference_steps']} flow steps.",
+             "", f"{result['unit']}; replan {result['replan_steps']}, {result['num_inference_steps']} flow steps.{shown}",
              "", "| task | episodes | actions | policy | mean action | task mean | policy / mean action |",
              "|---|---:|---:|---:|---:|---:|---:|"]
     for name, v in result["tasks"].items():

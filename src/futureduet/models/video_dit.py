@@ -29,6 +29,8 @@ class VideoDiT(nn.Module):
         else:
             self.wan = WanTransformer3DModel(**cfg.wan_kwargs())
             self.loading_info = None
+        # Outside `wan`, so a Wan checkpoint still loads with no unexpected or missing keys.
+        self.position = SpatialPositionFeatures(cfg.inner_dim) if cfg.position_features else None
         self._rope_cache: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
 
     # ------------------------------------------------------------------ pieces used by FutureDuet
@@ -43,6 +45,8 @@ class VideoDiT(nn.Module):
     def patchify(self, latents: torch.Tensor) -> torch.Tensor:
         """(B, C, F, h, w) -> tokens (B, F*h'*w', D), frame-major as in Wan."""
         x = self.wan.patch_embedding(latents.to(self.wan.patch_embedding.weight.dtype))
+        if self.position is not None:
+            x = x + self.position(x.shape[-2:], x.device, x.dtype)[:, None]  # (D, 1, h, w): every frame alike
         return x.flatten(2).transpose(1, 2).contiguous()
 
     def rope(self, latent_shape: tuple[int, ...], device) -> tuple[torch.Tensor, torch.Tensor]:
@@ -89,6 +93,28 @@ class VideoDiT(nn.Module):
         x = x.reshape(b, frames // pt, hh, ww, pt, ph, pw, -1)
         x = x.permute(0, 7, 1, 4, 2, 5, 3, 6)
         return x.flatten(6, 7).flatten(4, 5).flatten(2, 3)
+
+
+class SpatialPositionFeatures(nn.Module):
+    """(h, w) token grid -> (D, h, w): sin/cos of each token's row and column, both normalised to
+    [-1, 1] (so the signal means the same place at any grid size), at `num_freqs` octaves, mapped
+    to the model width by a linear layer that starts at zero."""
+
+    def __init__(self, dim: int, num_freqs: int = 8):
+        super().__init__()
+        self.register_buffer("freqs", torch.pi * 2.0 ** torch.arange(num_freqs).float() / 2, persistent=False)
+        self.proj = nn.Linear(4 * num_freqs, dim)
+        nn.init.zeros_(self.proj.weight)
+        nn.init.zeros_(self.proj.bias)
+
+    def forward(self, hw: tuple[int, int], device, dtype) -> torch.Tensor:
+        h, w = int(hw[0]), int(hw[1])
+        rows = torch.linspace(-1.0, 1.0, h, device=device) if h > 1 else torch.zeros(1, device=device)
+        cols = torch.linspace(-1.0, 1.0, w, device=device) if w > 1 else torch.zeros(1, device=device)
+        grid = torch.stack(torch.meshgrid(rows, cols, indexing="ij"), dim=-1)  # (h, w, 2)
+        ang = grid[..., None] * self.freqs.to(device)  # (h, w, 2, F)
+        feats = torch.cat([ang.sin(), ang.cos()], dim=-1).flatten(2)  # (h, w, 4F)
+        return self.proj(feats.to(self.proj.weight.dtype)).permute(2, 0, 1).to(dtype)
 
 
 def _check_wan_config(wan: WanTransformer3DModel, cfg: VideoDiTConfig) -> None:
