@@ -62,3 +62,51 @@ def test_blocks_match_diffusers_forward_under_full_attention(wan_dir):
         x = mot.expert_finish(blk, x, torch.nn.functional.scaled_dot_product_attention(q, k, v), m, mot.cross_kv(blk, text_v))
     ours = vd.head(x, temb, 2, (16, 16))
     assert torch.allclose(ours, ref, atol=1e-5)
+
+
+def test_position_features_start_at_zero_load_with_wan_and_mark_each_place(wan_dir):
+    d, wan = wan_dir
+    cfg = fd.get_config("tiny")
+    assert cfg.video.position_features is False  # the paper presets and Fast-WAM: RoPE only
+    on = dataclasses.replace(cfg.video, pretrained_path=str(d), position_features=True)
+    model = dataclasses.replace(cfg, video=on).create_model()
+    vd = model.video_dit
+    info = vd.loading_info
+    assert info["missing_keys"] == [] and info["unexpected_keys"] == []  # the features live outside `wan`
+    lat = torch.randn(2, 48, 3, 16, 16)
+    plain = wan.patch_embedding(lat).flatten(2).transpose(1, 2)
+    torch.testing.assert_close(vd.patchify(lat), plain, rtol=0, atol=0)  # zero-initialised: Wan unchanged
+    torch.manual_seed(1)
+    with torch.no_grad():
+        vd.position.proj.weight.normal_()
+    added = (vd.patchify(lat) - plain).view(2, 3, 64, -1)  # (B, frames, 8 x 8 tokens, D)
+    torch.testing.assert_close(added[:, 0], added[:, 2])  # one signal per place, every frame alike
+    torch.testing.assert_close(added[0], added[1])  # and every sample alike
+    flat = added[0, 0]
+    dist = torch.cdist(flat, flat) + torch.eye(64) * 1e9
+    assert dist.min() > 1e-3  # no two of the 64 places get the same signal
+    # Normalised coordinates: the corner tokens of a 4 x 4 and an 8 x 8 grid get the same signal.
+    small = vd.position((4, 4), None, torch.float32)
+    big = vd.position((8, 8), None, torch.float32)
+    torch.testing.assert_close(small[:, 0, 0], big[:, 0, 0])
+    torch.testing.assert_close(small[:, -1, -1], big[:, -1, -1])
+    # A config.json written before the field existed reads as "off".
+    old = cfg.to_dict()
+    del old["video"]["position_features"]
+    assert type(cfg).from_dict(old).video.position_features is False
+
+
+def test_position_features_survive_save_and_load(tmp_path):
+    from futureduet.models.futureduet import FutureDuet
+
+    cfg = fd.get_config("tiny")
+    cfg = dataclasses.replace(cfg, video=dataclasses.replace(cfg.video, position_features=True))
+    torch.manual_seed(0)
+    model = cfg.create_model()
+    with torch.no_grad():
+        model.video_dit.position.proj.weight.normal_()
+    model.save_pretrained(tmp_path / "ckpt")
+    back = FutureDuet.from_pretrained(tmp_path / "ckpt")
+    assert back.cfg.video.position_features is True
+    torch.testing.assert_close(back.video_dit.position.proj.weight, model.video_dit.position.proj.weight,
+                               rtol=0, atol=0)
