@@ -72,7 +72,7 @@ def test_two_phase_pass_equals_one_masked_attention_call_over_all_tokens():
     text_ctx = model._text_context(batch["text_embeds"], batch["text_mask"], batch["state"])
     _, _, h_m = model._prefill(lat[:, :, :1], text_ctx)  # only for C_duet, exactly as the model
     _, _, c_duet, _ = model._states(h_m, batch["wrist_images"])
-    act_kv = model._action_context(text_ctx, c_duet)
+    act_kv = model._action_context(text_ctx, c_duet, h_m)
     xv = vd.patchify(torch.cat([lat[:, :, :1], fut], 2))
     n_ctx = cfg.tokens_per_latent_frame
     ts = torch.cat([torch.zeros(b, n_ctx), model.schedule.timesteps(sig_v)[:, None].expand(-1, xv.shape[1] - n_ctx)], 1)

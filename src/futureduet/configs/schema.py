@@ -93,6 +93,9 @@ class ActionDiTConfig:
     # Fast-WAM recipe: when a pretrained VideoDiT is loaded, initialise the action expert's
     # block weights by interpolating the video weights (see models/action_init.py).
     init_from_video: bool = True
+    # Spatial-softmax keypoints of the context frame (models/scene_keypoints.py) appended to the
+    # action expert's cross-attention context; 0 = off (the paper and Fast-WAM; docs/recipe.md).
+    scene_keypoints: int = 0
 
 
 @dataclass(frozen=True)
@@ -346,6 +349,8 @@ class FutureDuetConfig:
         bad = [t for t in self.main_targets if t not in MAIN_TARGETS]
         if bad:
             errs.append(f"main_targets has unknown entries {bad}; valid: {list(MAIN_TARGETS)}")
+        if self.action.scene_keypoints < 0:
+            errs.append(f"action.scene_keypoints must be >= 0 (0 = off), got {self.action.scene_keypoints}")
         if self.video.inner_dim != self.action.num_attention_heads * self.action.attention_head_dim:
             errs.append(
                 "video.num_attention_heads*attention_head_dim "

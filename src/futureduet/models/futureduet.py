@@ -40,6 +40,7 @@ from futureduet.models.dpt_decoder import DPTDecoder
 from futureduet.models.flow import FlowSchedule, euler_integrate, interpolate
 from futureduet.models.mot import cross_kv, expert_finish, expert_qkv, joint_attention, joint_mask, modulation
 from futureduet.models.probes import AttentionProbe, KVIntervention
+from futureduet.models.scene_keypoints import SceneKeypoints
 from futureduet.models.tiling import main_region_mask, tile_views
 from futureduet.models.validation import check_batch, check_observation
 from futureduet.models.video_dit import VideoDiT
@@ -91,6 +92,12 @@ class FutureDuet(CheckpointMixin, nn.Module):
             self.dpt_decoder = DPTDecoder(
                 cfg.aux, v.inner_dim, "mask" in cfg.main_targets, "skeleton" in cfg.main_targets, slots
             )
+        self.scene_keypoints = None
+        if cfg.action.scene_keypoints:
+            _, ph, pw = v.patch_size
+            lh, lw = cfg.latent_size
+            self.scene_keypoints = SceneKeypoints(v.inner_dim, cfg.action.scene_keypoints, cfg.action.hidden_dim,
+                                                  (lh // ph, lw // pw))
         n = v.num_layers
         self._task_layer = cfg.adapters.task_feature_layer % n
         self._dpt_layers = tuple(i % n for i in cfg.aux.dpt_layers) if cfg.has_dpt else ()
@@ -146,10 +153,13 @@ class FutureDuet(CheckpointMixin, nn.Module):
         s_int = self.interaction_adapter(h_w)
         return s_task, s_int, self.duet_interface(s_task, s_int), h_w
 
-    def _action_context(self, text_ctx: torch.Tensor, c_duet: torch.Tensor | None):
+    def _action_context(self, text_ctx: torch.Tensor, c_duet: torch.Tensor | None, h_m: torch.Tensor):
+        """Cross-attention K/V of the action expert: [text; proprio; C_duet; scene keypoints]."""
         ctx = self.action_dit.text(text_ctx)
         if c_duet is not None:
             ctx = torch.cat([ctx, c_duet.to(ctx.dtype)], dim=1)
+        if self.scene_keypoints is not None:
+            ctx = torch.cat([ctx, self.scene_keypoints(h_m).to(ctx.dtype)], dim=1)
         return [cross_kv(blk, ctx) for blk in self.action_dit.blocks]
 
     def _joint_block(self, i, ctx_kv, fut, act, text_kv_i, act_kv_i):
@@ -256,7 +266,7 @@ class FutureDuet(CheckpointMixin, nn.Module):
         text_ctx = self._text_context(batch["text_embeds"], batch["text_mask"], batch["state"])
         ctx_kv, text_kv, h_m = self._prefill(ctx, text_ctx)
         s_task, _, c_duet, h_w = self._states(h_m, batch.get("wrist_images"))
-        act_kv = self._action_context(text_ctx, c_duet)
+        act_kv = self._action_context(text_ctx, c_duet, h_m)
 
         vd = self.video_dit
         xf = vd.patchify(fut_noisy)
@@ -356,7 +366,7 @@ class FutureDuet(CheckpointMixin, nn.Module):
         if self._kv_edit is not None:
             ctx_kv = self._kv_edit.apply(ctx_kv, self.main_view_token_mask().to(dev))
         _, _, c_duet, _ = self._states(h_m, obs.get("wrist_images"))
-        act_kv = self._action_context(text_ctx, c_duet)
+        act_kv = self._action_context(text_ctx, c_duet, h_m)
         if noise is None:
             noise = torch.randn(b, c.horizon, c.action_dim, device=dev)
         elif tuple(noise.shape) != (b, c.horizon, c.action_dim):
