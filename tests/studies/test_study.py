@@ -309,13 +309,26 @@ def test_study_resumes_after_the_study_process_is_killed(quick_demos, tmp_path):
     import subprocess
     import sys
     import time
+    from pathlib import Path
 
     data, _ = quick_demos
     out = tmp_path / "study"
     cmd = [sys.executable, "-m", "futureduet", "study", "run", "wrist", "--out", str(out), "--data", str(data), "--setting", "clean",
            "--tasks", "drawer-close", "--arms", "main-only,separate", "--train-steps", "40", "--batch-size", "2",
            "--eval-episodes", "1", "--parallel", "2", "--progress-every", "0"]
-    env = {**os.environ, "MUJOCO_GL": "egl"}
+    marker = f"FUTUREDUET_TEST_STUDY={tmp_path}"  # every process of this study carries it
+    env = {**os.environ, "MUJOCO_GL": "egl", "FUTUREDUET_TEST_STUDY": str(tmp_path)}
+
+    def processes_of_this_study() -> list[int]:
+        pids = []
+        for p in Path("/proc").glob("[0-9]*"):
+            try:
+                if marker.encode() in (p / "environ").read_bytes().split(b"\0"):
+                    pids.append(int(p.name))
+            except OSError:  # gone, or not ours to read
+                continue
+        return pids
+
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     ckpts = [out / "arms" / a / "seed_0" / "run" / "checkpoints" for a in ("main-only", "separate")]
     deadline = time.monotonic() + 300
@@ -336,6 +349,11 @@ def test_study_resumes_after_the_study_process_is_killed(quick_demos, tmp_path):
                 except BlockingIOError:
                     assert time.monotonic() - t0 < 120, f"job in {d.parent.parent} still running"
                     time.sleep(0.5)
+    # ... and then exit: a job process that outlived its study would wait on its pool forever.
+    t0 = time.monotonic()
+    while processes_of_this_study() and time.monotonic() - t0 < 60:
+        time.sleep(0.5)
+    assert processes_of_this_study() == [], "job processes outlived the killed study process"
     assert not (out / "study.json").is_file() or len(json.loads((out / "study.json").read_text())["runs"]) < 2
     again = subprocess.run(cmd, check=False, env=env, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr

@@ -437,9 +437,14 @@ def _started(d: Path, since: float) -> bool:
         return False  # not started, or being rewritten this instant
 
 
+_STUDY_PID: int | None = None  # the study process that started this job process
+
+
 def _job_init(threads: int) -> None:
     """Job process: its own torch threads, and stop (SIGTERM: training checkpoints first) when the
     study process dies, so a re-run never finds an orphan still writing the same run directory."""
+    global _STUDY_PID
+    _STUDY_PID = os.getppid()
     try:
         import ctypes
         import signal
@@ -474,6 +479,11 @@ def _job(cfg: StudyConfig, arm: str, seed: int) -> dict:
     finally:
         sys.stdout.flush()
         sys.stderr.flush()
+        if _STUDY_PID is not None and os.getppid() != _STUDY_PID:
+            # The study process died mid-job: training caught the SIGTERM, checkpointed and
+            # stopped. Nobody is left to take this result or send the next job, and an idle pool
+            # worker would wait on its call queue forever, so the process ends here.
+            os._exit(143)
 
 
 def deployed_cost(deployed: Path, runs: int = 10) -> dict:
