@@ -84,6 +84,12 @@ def test_swap_views_shows_each_episode_another_episodes_frames(quick_demos, tiny
     assert swapped_keys(cfg, "all") == {"observation.images.main", "observation.images.wrist"}
     with pytest.raises(ValueError, match="--swap-views 'both'"):
         swapped_keys(cfg, "both")
+    from futureduet.configs.presets import variant
+
+    no_wrist = variant(cfg, pathway="none", wrist_target="none")
+    assert swapped_keys(no_wrist, "all") == {"observation.images.main"}
+    with pytest.raises(ValueError, match="reads no wrist view"):
+        swapped_keys(no_wrist, "wrist")
     assert view_donors({"t": [3, 5, 9]}, [("t", 3), ("t", 9)]) == {3: 5, 9: 3}  # next by index, cyclic
     # Swapping the main view only: the policy sees episode b's main frames (its last one past its
     # end), episode a's wrist frames, state and prompt; the recorded actions stay episode a's.

@@ -56,6 +56,8 @@ def swapped_keys(cfg, swap: str) -> set[str]:
     if swap not in SWAP_CHOICES:
         raise ValueError(f"--swap-views '{swap}': expected one of {', '.join(SWAP_CHOICES)}")
     main, wrists = cfg.main_camera_key, [k for k in camera_key_map(cfg) if k != cfg.main_camera_key]
+    if swap == "wrist" and not wrists:
+        raise ValueError(f"--swap-views wrist: checkpoint '{cfg.name}' reads no wrist view (only {main!r})")
     return {"none": set(), "main": {main}, "wrist": set(wrists), "all": {main, *wrists}}[swap]
 
 
