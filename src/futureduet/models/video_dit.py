@@ -16,6 +16,7 @@ from diffusers import WanTransformer3DModel
 from torch import nn
 
 from futureduet.configs.schema import VideoDiTConfig
+from futureduet.models.scene_keypoints import token_coordinates
 
 
 class VideoDiT(nn.Module):
@@ -109,9 +110,7 @@ class SpatialPositionFeatures(nn.Module):
 
     def forward(self, hw: tuple[int, int], device, dtype) -> torch.Tensor:
         h, w = int(hw[0]), int(hw[1])
-        rows = torch.linspace(-1.0, 1.0, h, device=device) if h > 1 else torch.zeros(1, device=device)
-        cols = torch.linspace(-1.0, 1.0, w, device=device) if w > 1 else torch.zeros(1, device=device)
-        grid = torch.stack(torch.meshgrid(rows, cols, indexing="ij"), dim=-1)  # (h, w, 2)
+        grid = token_coordinates((h, w)).to(device).view(h, w, 2)
         ang = grid[..., None] * self.freqs.to(device)  # (h, w, 2, F)
         feats = torch.cat([ang.sin(), ang.cos()], dim=-1).flatten(2)  # (h, w, 4F)
         return self.proj(feats.to(self.proj.weight.dtype)).permute(2, 0, 1).to(dtype)
