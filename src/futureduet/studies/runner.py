@@ -36,7 +36,7 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
-from multiprocessing import get_context
+from multiprocessing import get_context, parent_process
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -437,14 +437,9 @@ def _started(d: Path, since: float) -> bool:
         return False  # not started, or being rewritten this instant
 
 
-_STUDY_PID: int | None = None  # the study process that started this job process
-
-
 def _job_init(threads: int) -> None:
     """Job process: its own torch threads, and stop (SIGTERM: training checkpoints first) when the
     study process dies, so a re-run never finds an orphan still writing the same run directory."""
-    global _STUDY_PID
-    _STUDY_PID = os.getppid()
     try:
         import ctypes
         import signal
@@ -479,7 +474,8 @@ def _job(cfg: StudyConfig, arm: str, seed: int) -> dict:
     finally:
         sys.stdout.flush()
         sys.stderr.flush()
-        if _STUDY_PID is not None and os.getppid() != _STUDY_PID:
+        study = parent_process()  # the study process that started this job process
+        if study is not None and os.getppid() != study.pid:
             # The study process died mid-job: training caught the SIGTERM, checkpointed and
             # stopped. Nobody is left to take this result or send the next job, and an idle pool
             # worker would wait on its call queue forever, so the process ends here.
