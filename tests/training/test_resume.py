@@ -66,3 +66,12 @@ def test_bad_config_is_a_clear_error(tmp_path, capsys):
     assert main(["--config", "no-such-preset", "--out", str(tmp_path / "y")]) == 2
     assert "error" in capsys.readouterr().err
     assert main(train_args(tmp_path / "z", "--data", str(tmp_path))) == 2  # --data without --cache
+    assert main(train_args(tmp_path / "e", "--eval-every", -1)) == 2
+    assert "eval_every must be >= 0" in capsys.readouterr().err
+    assert main(train_args(tmp_path / "e", "--eval-every", 5, "--eval-episodes", 0)) == 2
+    assert "eval_episodes and eval_workers must be >= 1" in capsys.readouterr().err
+    # A non-square main image cannot be rendered by the embedded suites: refused before any step.
+    assert main(train_args(tmp_path / "e", "--eval-every", 5, "--model.main-image-size", 64, 96)) == 2
+    err = capsys.readouterr().err
+    assert "needs a square main image" in err and "64x96" in err
+    assert not (tmp_path / "e").exists()

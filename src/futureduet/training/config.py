@@ -97,6 +97,16 @@ class TrainConfig:
             errs.append("save_every and keep_last must be >= 1")
         if self.max_bad_steps < 1:
             errs.append("max_bad_steps must be >= 1")
+        if self.eval_every < 0:
+            errs.append(f"eval_every must be >= 0 (0: no periodic evaluation), got {self.eval_every}")
+        if self.eval_every and (self.eval_episodes < 1 or self.eval_workers < 1):
+            errs.append(f"eval_episodes and eval_workers must be >= 1 (got {self.eval_episodes}, {self.eval_workers})")
+        h, w = self.model.main_image_size
+        if self.eval_every and h != w:
+            # The embedded suites render square cameras; `eval sim --image-size` can still score it.
+            errs.append(f"--eval-every needs a square main image (the embedded suites render square cameras), "
+                        f"this model's is {h}x{w}: train with --eval-every 0 and score it with "
+                        "`futureduet eval sim --image-size N`")
         if (self.data is None) != (self.cache is None):
             errs.append("--data and --cache go together (leave both out to train on fake batches)")
         if self.data is not None and not Path(self.data).is_dir():

@@ -23,7 +23,7 @@ def evaluate(policy_dir: Path, cfg, step: int, *, videos: int = 0) -> dict:
         ecfg = EvalConfig(policy=str(policy_dir), suite=cfg.eval_suite, episodes=cfg.eval_episodes,
                           out=str(Path(cfg.out) / "eval" / f"step_{step:08d}"), workers=cfg.eval_workers,
                           tasks=tuple(cfg.eval_tasks),
-                          image_size=cfg.model.main_image_size[0], videos=videos, progress=False)
+                          videos=videos, progress=False)  # image_size: the checkpoint's, as `eval sim`
         return run_eval(ecfg)
     except Exception as e:  # noqa: BLE001 - evaluation is advisory; never lose a training run to it
         print(f"warning: evaluation at step {step} failed ({type(e).__name__}: {e}); training continues",
