@@ -174,3 +174,25 @@ def test_damaged_text_json_and_manifest_are_problems_of_verify(tiny_cache, tmp_p
     probs = verify_cache(c, checksum=False)
     assert any(p.startswith("text.json is not valid JSON") for p in probs), probs
     assert any("shard-00001.json" in p and "not a JSON object" in p for p in probs), probs
+
+
+def test_a_relative_and_an_absolute_weights_path_give_the_same_fingerprint(tmp_path, monkeypatch):
+    # `futureduet cache --teacher T` in the run directory, then `train --teacher /abs/T` from the
+    # repository: the same teacher, and the cache was refused as stale (fields that differ: teacher).
+    from futureduet.targets.build import config_fingerprint
+
+    base = futureduet.get_config("tiny")
+
+    def with_paths(teacher, text=None, codec=None):
+        w = dataclasses.replace(base.wrist, teacher=dataclasses.replace(base.wrist.teacher, pretrained_path=teacher))
+        return dataclasses.replace(base, wrist=w, text_encoder_path=text,
+                                   codec=dataclasses.replace(base.codec, pretrained_path=codec))
+
+    (tmp_path / "T").mkdir()
+    monkeypatch.chdir(tmp_path)
+    rel, absolute = with_paths("T", "enc", "vae"), with_paths(str(tmp_path / "T"), str(tmp_path / "enc"), str(tmp_path / "vae"))
+    assert config_fingerprint(rel) == config_fingerprint(absolute)
+    assert config_fingerprint(with_paths("./T/../T", "enc", "vae")) == config_fingerprint(rel)
+    # A different directory is a different teacher (or text encoder, or codec): still stale.
+    for other in (with_paths("T2", "enc", "vae"), with_paths("T", "enc2", "vae"), with_paths("T", "enc", "vae2")):
+        assert config_fingerprint(other) != config_fingerprint(rel)

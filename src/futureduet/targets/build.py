@@ -66,19 +66,30 @@ def target_config_fields(cfg) -> dict:
         "video_stride": cfg.video_stride,
         "main_image_size": list(cfg.main_image_size),
         "main_camera_key": cfg.main_camera_key,
-        "codec": asdict(cfg.codec),
+        "codec": _resolved_paths(asdict(cfg.codec), "pretrained_path"),
         "pathway": cfg.wrist.pathway,
-        "text": {"kind": cfg.text_encoder, "path": cfg.text_encoder_path, "len": cfg.text_len, "dim": cfg.video.text_dim},
+        "text": {"kind": cfg.text_encoder, "path": _resolved(cfg.text_encoder_path), "len": cfg.text_len,
+                 "dim": cfg.video.text_dim},
     }
     if cfg.wrist.pathway == "unified" or "wrist_latents" in t:
         f.update(wrist_camera_keys=list(cfg.wrist_camera_keys[: cfg.wrist.num_views]), wrist_image_size=list(cfg.wrist.image_size))
     if "wrist_latents" in t:
-        f["teacher"] = asdict(cfg.wrist.teacher)
+        f["teacher"] = _resolved_paths(asdict(cfg.wrist.teacher), "pretrained_path", "weights_path")
     if "masks" in t or "skeletons" in t:
         f.update(map_size=list(cfg.aux.map_size), mask_channels=cfg.aux.mask_channels, skeleton_channels=cfg.aux.skeleton_channels)
     # In the form cache.json stores them (tuples become lists), so verify compares like with like:
     # a tuple never equals the list read back, and every field holding one looked changed.
     return json.loads(json.dumps(f))
+
+
+def _resolved(path: str | None) -> str | None:
+    """A weights path as an absolute one: `--teacher T` in the run directory and `--teacher
+    /abs/T` elsewhere name the same teacher, so they must not make the cache look stale."""
+    return str(Path(path).expanduser().resolve()) if path else path
+
+
+def _resolved_paths(fields: dict, *keys: str) -> dict:
+    return {k: _resolved(v) if k in keys else v for k, v in fields.items()}
 
 
 def fingerprint_of(obj) -> str:
