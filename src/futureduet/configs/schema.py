@@ -96,6 +96,10 @@ class ActionDiTConfig:
     # Spatial-softmax keypoints of the context frame (models/scene_keypoints.py) appended to the
     # action expert's cross-attention context; 0 = off (the paper and Fast-WAM; docs/recipe.md).
     scene_keypoints: int = 0
+    # Training only: the share of samples whose proprioception token is zeroed, so the chunk must
+    # be read from the views (a remedy for policies that copy the state; docs/recipe.md). 0 = off
+    # (the paper and Fast-WAM); deployment always sees the state.
+    state_dropout: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -349,6 +353,8 @@ class FutureDuetConfig:
         bad = [t for t in self.main_targets if t not in MAIN_TARGETS]
         if bad:
             errs.append(f"main_targets has unknown entries {bad}; valid: {list(MAIN_TARGETS)}")
+        if not 0.0 <= self.action.state_dropout < 1.0:
+            errs.append(f"action.state_dropout must be in [0, 1) (0 = off), got {self.action.state_dropout}")
         if self.action.scene_keypoints < 0:
             errs.append(f"action.scene_keypoints must be >= 0 (0 = off), got {self.action.scene_keypoints}")
         if self.video.inner_dim != self.action.num_attention_heads * self.action.attention_head_dim:

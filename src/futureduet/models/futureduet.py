@@ -118,10 +118,14 @@ class FutureDuet(CheckpointMixin, nn.Module):
             terms.append("wrist")
         return tuple(terms)
 
-    def _text_context(self, text_embeds, text_mask, state) -> torch.Tensor:
-        """[text (padding zeroed, as Fast-WAM); proprio token] -> (B, L+1, text_dim)."""
+    def _text_context(self, text_embeds, text_mask, state, keep_state=None) -> torch.Tensor:
+        """[text (padding zeroed, as Fast-WAM); proprio token] -> (B, L+1, text_dim). keep_state:
+        (B,) 0/1 per sample (training's state dropout); None keeps every sample's state."""
         text = text_embeds * text_mask.unsqueeze(-1).to(text_embeds.dtype)
-        return torch.cat([text, self.proprio_proj(state.to(text.dtype)).unsqueeze(1)], dim=1)
+        proprio = self.proprio_proj(state.to(text.dtype))
+        if keep_state is not None:
+            proprio = proprio * keep_state.to(proprio.dtype).unsqueeze(-1)
+        return torch.cat([text, proprio.unsqueeze(1)], dim=1)
 
     def _prefill(self, ctx_latents: torch.Tensor, text_ctx: torch.Tensor):
         """Context frame(s) through all VideoDiT blocks. Returns per-block (k, v) of the context
@@ -263,7 +267,10 @@ class FutureDuet(CheckpointMixin, nn.Module):
         fut_noisy, v_target = interpolate(fut, noise_v, sig_v)
         act_noisy, a_target = interpolate(batch["actions"], noise_a, sig_a)
 
-        text_ctx = self._text_context(batch["text_embeds"], batch["text_mask"], batch["state"])
+        keep_state = None
+        if c.action.state_dropout > 0:  # drawn last, so a run without it keeps its random stream
+            keep_state = (torch.rand(b, generator=generator, device="cpu") >= c.action.state_dropout).to(dev)
+        text_ctx = self._text_context(batch["text_embeds"], batch["text_mask"], batch["state"], keep_state)
         ctx_kv, text_kv, h_m = self._prefill(ctx, text_ctx)
         s_task, _, c_duet, h_w = self._states(h_m, batch.get("wrist_images"))
         act_kv = self._action_context(text_ctx, c_duet, h_m)
