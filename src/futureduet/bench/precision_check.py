@@ -5,8 +5,8 @@ The loss curve of each run is cut into `--windows` equal spans of steps and aver
 (one step's loss is mostly flow-matching noise). bf16 "trains the same" where every span's mean
 of every bf16 run lies inside the fp32 runs' seed-to-seed range of that span, widened by
 `--slack` of the range (with one fp32 seed there is no range: the summary says so). Success on
-the evaluation suite is listed per run beside the fp32 mean. Writes DIR/summary.json and prints
-a markdown table.
+the evaluation suite is listed per run beside the fp32 mean. Writes DIR/summary.json and
+DIR/curves.png (the fp32 band with the bf16 curves) and prints a markdown table.
 """
 
 from __future__ import annotations
@@ -68,6 +68,34 @@ def table(s: dict) -> str:
     return "\n".join(lines) + f"\n\n{s['verdict']}"
 
 
+def plot(s: dict, path: Path) -> Path:
+    """The fp32 seeds' band (min to max per window, with the slack) and every bf16 curve in it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    w = list(range(1, s["windows"] + 1))
+    lo, hi = s["fp32_range"]
+    pad = [s["slack"] * (h - l_) for l_, h in zip(lo, hi)]
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    ax.fill_between(w, [a - p for a, p in zip(lo, pad)], [b + p for b, p in zip(hi, pad)], color="tab:blue",
+                    alpha=0.2, label=f"fp32 seed range (+{s['slack']:.0%} slack)")
+    for prec, color in (("no", "tab:blue"), ("bf16", "tab:orange")):
+        for i, (seed, c) in enumerate(sorted(s["curves"].get(prec, {}).items())):
+            ax.plot(w, c, color=color, lw=1.2, marker="o", ms=3,
+                    label=f"{'fp32' if prec == 'no' else prec} (seeds {', '.join(map(str, sorted(s['curves'][prec])))})"
+                    if i == 0 else None)
+    ax.set_xlabel(f"window of steps (1/{s['windows']} of the run each)")
+    ax.set_ylabel(f"mean '{s['key']}' loss in the window")
+    ax.set_title(s["verdict"], fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="futureduet bench precision", description=__doc__.split("\n")[0])
     p.add_argument("dir", help="the output folder of scripts/precision_equivalence.sh")
@@ -81,5 +109,6 @@ def main(argv: list[str]) -> int:
         print(f"futureduet bench precision: error: {e}", file=sys.stderr)
         return 2
     (Path(a.dir) / "summary.json").write_text(json.dumps(s, indent=2))
+    plot(s, Path(a.dir) / "curves.png")
     print(table(s))
     return 0
