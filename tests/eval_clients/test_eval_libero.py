@@ -71,7 +71,10 @@ def test_libero_episode_against_tiny_checkpoint(libero_checkpoint, tmp_path):
 
     policy = Policy.from_pretrained(libero_checkpoint, device="cpu")
     out = tmp_path / "libero"
-    with ServerThread(PolicyServer(policy.new_session, policy.metadata, ServerConfig(port=0))) as srv:
+    # The client connects, then builds the LIBERO env: on a loaded 2-core machine that took more than
+    # the default 60 s idle timeout, and the server rightly closed the silent connection.
+    config = ServerConfig(port=0, idle_timeout_s=600)
+    with ServerThread(PolicyServer(policy.new_session, policy.metadata, config)) as srv:
         cmd = [
             str(LIBERO_VENV / "bin" / "futureduet-libero-eval"),
             "--server", srv.url,
