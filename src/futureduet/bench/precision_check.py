@@ -2,11 +2,18 @@
 scripts/precision_equivalence.sh's runs (DIR/<precision>/seed_<s>/run and .../eval).
 
 The loss curve of each run is cut into `--windows` equal spans of steps and averaged per span
-(one step's loss is mostly flow-matching noise). bf16 "trains the same" where every span's mean
-of every bf16 run lies inside the fp32 runs' seed-to-seed range of that span, widened by
-`--slack` of the range (with one fp32 seed there is no range: the summary says so). Success on
-the evaluation suite is listed per run beside the fp32 mean. Writes DIR/summary.json and
-DIR/curves.png (the fp32 band with the bf16 curves) and prints a markdown table.
+(one step's loss is mostly flow-matching noise). A bf16 run and the fp32 run of the same seed
+share initial weights, data order and noise draws, so their difference per window is what the
+precision changes. bf16 "trains the same" when that paired difference (root mean square over
+seeds and windows) is smaller than the difference between two fp32 runs of different seeds
+(root mean square over seed pairs and windows): the ratio `paired_over_seed_rms` < 1.
+
+Also reported, for reading the curves: the fp32 seeds' band (min to max per window, widened by
+`--slack` of its width) and the bf16 windows outside it. The band is not the verdict: with three
+fp32 seeds, a fourth fp32 run lands outside the other three's range in half the windows (for
+exchangeable runs, 2 chances in 4), so it flags equivalent runs. Success on the evaluation suite
+is listed per run beside the fp32 mean. Writes DIR/summary.json and DIR/curves.png (the fp32 band
+with the bf16 curves) and prints a markdown table.
 """
 
 from __future__ import annotations
@@ -45,16 +52,32 @@ def summarize(root: Path, key: str = "total", windows: int = 10, slack: float = 
                for seed, r in runs["bf16"].items()}
     succ = {p: {s: r["success"] for s, r in rs.items()} for p, rs in runs.items()}
     fp_succ = [v for v in succ["no"].values() if v is not None]
+    paired = {seed: [b - f for b, f in zip(r["curve"], runs["no"][seed]["curve"])]
+              for seed, r in runs["bf16"].items() if seed in runs["no"]}
+    seeds = sorted(runs["no"])
+    between = [runs["no"][a]["curve"][w] - runs["no"][b]["curve"][w]
+               for i, a in enumerate(seeds) for b in seeds[i + 1:] for w in range(windows)]
+    paired_rms = _rms([d for ds in paired.values() for d in ds]) if paired else None
+    seed_rms = _rms(between) if between else None
+    ratio = paired_rms / seed_rms if paired_rms is not None and seed_rms else None
+    if len(fp) < 2:
+        verdict = "one fp32 seed: no seed-to-seed spread to compare against"
+    elif ratio is None:
+        verdict = "no bf16 run shares a seed with an fp32 run: no paired difference"
+    else:
+        verdict = "bf16 within the fp32 seed spread" if ratio < 1 else "bf16 leaves the fp32 seed spread"
     return {
-        "key": key, "windows": windows, "slack": slack, "fp32_seeds": sorted(runs["no"]),
+        "key": key, "windows": windows, "slack": slack, "fp32_seeds": seeds,
         "bf16_seeds": sorted(runs["bf16"]), "fp32_range": [lo, hi],
         "curves": {p: {s: r["curve"] for s, r in rs.items()} for p, rs in runs.items()},
-        "bf16_windows_outside_fp32_range": outside,
-        "verdict": ("one fp32 seed: no seed-to-seed range to compare against" if len(fp) < 2 else
-                    "bf16 within the fp32 seed spread" if not any(outside.values()) else
-                    "bf16 leaves the fp32 seed spread"),
+        "paired_difference": paired, "paired_rms": paired_rms, "seed_to_seed_rms": seed_rms,
+        "paired_over_seed_rms": ratio, "bf16_windows_outside_fp32_range": outside, "verdict": verdict,
         "success": succ, "fp32_mean_success": statistics.fmean(fp_succ) if fp_succ else None,
     }
+
+
+def _rms(values: list[float]) -> float:
+    return statistics.fmean(v * v for v in values) ** 0.5
 
 
 def table(s: dict) -> str:
@@ -65,7 +88,13 @@ def table(s: dict) -> str:
             succ = s["success"][p][seed]
             lines.append(f"| {p} seed {seed} | {' | '.join(f'{v:.3f}' for v in c)} | "
                          f"{'-' if succ is None else f'{succ:.2f}'} |")
-    return "\n".join(lines) + f"\n\n{s['verdict']}"
+    out = "\n".join(lines)
+    if s["paired_over_seed_rms"] is not None:
+        out += (f"\n\nbf16 minus fp32, same seed: {s['paired_rms']:.4f} (rms); fp32 seed minus seed: "
+                f"{s['seed_to_seed_rms']:.4f}; ratio {s['paired_over_seed_rms']:.3f}")
+    n_out = sum(map(len, s["bf16_windows_outside_fp32_range"].values()))
+    out += f"\nbf16 windows outside the fp32 band: {n_out} of {len(s['bf16_seeds']) * s['windows']}"
+    return out + f"\n\n{s['verdict']}"
 
 
 def plot(s: dict, path: Path) -> Path:
