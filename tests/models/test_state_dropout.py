@@ -42,18 +42,17 @@ def test_some_samples_are_kept_and_deployment_always_sees_the_state():
     assert ctx[0, -1].abs().sum() > 0
 
 
-def test_off_draws_the_same_random_stream_as_before():
-    # p = 0 must not draw from the generator: runs without it keep their golden numbers.
-    a, b = _model(0.0), _model(0.0)
-    batch = fake_batch(a.cfg, batch_size=2, seed=0)
-    g1, g2 = torch.Generator().manual_seed(0), torch.Generator().manual_seed(0)
-    with torch.no_grad():
-        a.compute_loss(batch, g1), b.compute_loss(batch, g2)
-    assert torch.equal(g1.get_state(), g2.get_state())
-    g3 = torch.Generator().manual_seed(0)
-    with torch.no_grad():
-        _model(0.5).compute_loss(batch, g3)
-    assert not torch.equal(g1.get_state(), g3.get_state())
+def test_only_an_active_dropout_draws_from_the_generator():
+    # Off, the step's random stream is the one it always was (the golden test of train() pins its
+    # numbers); on, the keep/drop draw comes after the noise draws, so it only adds to the stream.
+    batch = fake_batch(_model(0.0).cfg, batch_size=2, seed=0)
+    states = []
+    for p in (0.0, 0.5):
+        g = torch.Generator().manual_seed(0)
+        with torch.no_grad():
+            _model(p).compute_loss(batch, g)
+        states.append(g.get_state())
+    assert not torch.equal(states[0], states[1])
 
 
 @pytest.mark.parametrize("p", [-0.1, 1.0])
