@@ -27,6 +27,9 @@ def test_the_verdict_is_the_paired_difference_against_the_seed_to_seed_differenc
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["verdict"] == "bf16 within the fp32 seed spread" and s["fp32_seeds"] == [0, 1, 2]
     assert s["bf16_windows_outside_fp32_range"] == {"0": [1]}  # the band flags it; the paired check does not
+    (lo, hi), (band_lo, band_hi) = s["fp32_range"], s["fp32_band"]  # the band the check and the plot use
+    assert all(abs(bl - (a - 0.1 * (b - a))) < 1e-12 and abs(bh - (b + 0.1 * (b - a))) < 1e-12
+               for a, b, bl, bh in zip(lo, hi, band_lo, band_hi))
     assert s["paired_over_seed_rms"] < 0.2 and abs(s["seed_to_seed_rms"] - (0.06 / 3) ** 0.5) < 1e-9
     assert s["success"]["bf16"] == {"0": 0.45} and s["fp32_mean_success"] == 0.5
     assert (tmp_path / "curves.png").stat().st_size > 1000

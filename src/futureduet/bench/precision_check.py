@@ -47,8 +47,10 @@ def summarize(root: Path, key: str = "total", windows: int = 10, slack: float = 
     fp = list(runs["no"].values())
     lo = [min(r["curve"][w] for r in fp) for w in range(windows)]
     hi = [max(r["curve"][w] for r in fp) for w in range(windows)]
+    # The band a bf16 window must fall in: the fp32 seeds' range widened by `slack` of its width.
     pad = [slack * (h - lo_) for lo_, h in zip(lo, hi)]
-    outside = {seed: [w for w in range(windows) if not lo[w] - pad[w] <= r["curve"][w] <= hi[w] + pad[w]]
+    band = [[a - p for a, p in zip(lo, pad)], [b + p for b, p in zip(hi, pad)]]
+    outside = {seed: [w for w in range(windows) if not band[0][w] <= r["curve"][w] <= band[1][w]]
                for seed, r in runs["bf16"].items()}
     succ = {p: {s: r["success"] for s, r in rs.items()} for p, rs in runs.items()}
     fp_succ = [v for v in succ["no"].values() if v is not None]
@@ -68,7 +70,7 @@ def summarize(root: Path, key: str = "total", windows: int = 10, slack: float = 
         verdict = "bf16 within the fp32 seed spread" if ratio < 1 else "bf16 leaves the fp32 seed spread"
     return {
         "key": key, "windows": windows, "slack": slack, "fp32_seeds": seeds,
-        "bf16_seeds": sorted(runs["bf16"]), "fp32_range": [lo, hi],
+        "bf16_seeds": sorted(runs["bf16"]), "fp32_range": [lo, hi], "fp32_band": band,
         "curves": {p: {s: r["curve"] for s, r in rs.items()} for p, rs in runs.items()},
         "paired_difference": paired, "paired_rms": paired_rms, "seed_to_seed_rms": seed_rms,
         "paired_over_seed_rms": ratio, "bf16_windows_outside_fp32_range": outside, "verdict": verdict,
@@ -105,10 +107,9 @@ def plot(s: dict, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     w = list(range(1, s["windows"] + 1))
-    lo, hi = s["fp32_range"]
-    pad = [s["slack"] * (h - l_) for l_, h in zip(lo, hi)]
+    band_lo, band_hi = s["fp32_band"]
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    ax.fill_between(w, [a - p for a, p in zip(lo, pad)], [b + p for b, p in zip(hi, pad)], color="tab:blue",
+    ax.fill_between(w, band_lo, band_hi, color="tab:blue",
                     alpha=0.2, label=f"fp32 seed range (+{s['slack']:.0%} slack)")
     for prec, color in (("no", "tab:blue"), ("bf16", "tab:orange")):
         for i, (seed, c) in enumerate(sorted(s["curves"].get(prec, {}).items())):
