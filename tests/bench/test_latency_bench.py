@@ -62,3 +62,31 @@ def test_latency_json_has_the_paired_ratio(tmp_path):
     rp = r["ratio_paired"]
     assert rp["rounds"] == 3 and rp["ci95"][0] <= rp["median"] <= rp["ci95"][1]
     assert set(r["min_ms"]) == {"deployed", "baseline", "training_graph", "main_only"}
+
+
+def test_latency_takes_a_saved_config_and_keeps_its_switches(tmp_path):
+    # A trained run's config.json (here: tiny with position features and 8-px wrist patches) is timed
+    # at its own sizes, and its baseline gets the same position features.
+    import dataclasses
+
+    import futureduet as fd
+
+    cfg = fd.get_config("tiny")
+    cfg = dataclasses.replace(cfg, video=dataclasses.replace(cfg.video, position_features=True),
+                              wrist=dataclasses.replace(cfg.wrist, patch_size=8)).validate()
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps(cfg.to_dict()))
+    fast = ["--runs", "1", "--warmup", "0", "--steps", "1", "--no-probe"]
+    assert main(["--config", str(run), "--out", str(tmp_path / "saved.json"), *fast]) == 0
+    assert main(["--config", "tiny", "--out", str(tmp_path / "preset.json"), *fast]) == 0
+    saved, preset = (json.loads((tmp_path / f"{n}.json").read_text())["params"] for n in ("saved", "preset"))
+    pos = saved["baseline"]["video_dit"] - preset["baseline"]["video_dit"]
+    assert pos > 0 and saved["deployed"]["video_dit"] - preset["deployed"]["video_dit"] == pos
+    assert saved["deployed"]["wrist_encoder"] != preset["deployed"]["wrist_encoder"]
+
+
+def test_latency_names_a_missing_config_file(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["--config", str(tmp_path / "nope.json"), "--out", str(tmp_path / "x.json")])
+    assert "nope.json not found" in capsys.readouterr().err

@@ -1,6 +1,8 @@
 """`futureduet bench latency --config tiny --out FILE.json`: cost of `sample_actions`.
 
-Times, with random weights of the preset's sizes (no training needed for a cost measurement):
+`--config` is a preset, a config.json or a checkpoint directory (e.g. RUN/deployed): a trained
+run's own sizes and switches (position features, a finer wrist patch) are timed, and its baseline
+is built from the same config. Times, with random weights of the config's sizes (no training needed for a cost measurement):
 - deployed: the FutureDuet inference graph after `deploy()` (no auxiliary part);
 - baseline: the unified Fast-WAM-style baseline at the same sizes (views tiled, no wrist pathway);
 - training_graph: the FutureDuet model before `deploy()` (its auxiliary parts are present but
@@ -34,13 +36,14 @@ from pathlib import Path
 import torch
 
 import futureduet as fd
+from futureduet.configs.overrides import load_config
 from futureduet.configs.presets import variant
 
 
 def _graphs(preset: str) -> dict:
-    cfg = fd.get_config(preset)
+    cfg = load_config(preset)
     if cfg.wrist.pathway != "separate":
-        raise SystemExit(f"bench latency: preset '{preset}' has no separate wrist pathway; pass a FutureDuet preset")
+        raise SystemExit(f"bench latency: config '{preset}' has no separate wrist pathway; pass a FutureDuet config")
     # The baseline and main-only graphs have no wrist encoder of their own: a heavy-encoder preset's
     # `wrist.encoder teacher` is reset (it needs the separate pathway) so every preset has a baseline.
     base = variant(cfg, pathway="unified", wrist_target="rgb", main_targets=("rgb",), wrist_encoder="online",
@@ -177,7 +180,8 @@ def run(preset: str, runs: int, warmup: int, steps: int | None, device: str, dty
 
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="futureduet bench latency", description=__doc__.split("\n")[0])
-    p.add_argument("--config", default=None, help="preset (default tiny)")
+    p.add_argument("--config", default=None,
+                   help="preset, config.json or checkpoint directory such as RUN/deployed (default tiny)")
     p.add_argument("--preset", default=None, help=argparse.SUPPRESS)  # deprecated: --config, as every command
     p.add_argument("--out", required=True)
     p.add_argument("--runs", type=int, default=50)
