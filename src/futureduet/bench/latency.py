@@ -2,7 +2,8 @@
 
 `--config` is a preset, a config.json or a checkpoint directory (e.g. RUN/deployed): a trained
 run's own sizes and switches (position features, a finer wrist patch) are timed, and its baseline
-is built from the same config. Times, with random weights of the config's sizes (no training needed for a cost measurement):
+is built from the same config. Times, with random weights of the config's sizes (no training
+needed for a cost measurement):
 - deployed: the FutureDuet inference graph after `deploy()` (no auxiliary part);
 - baseline: the unified Fast-WAM-style baseline at the same sizes (views tiled, no wrist pathway);
 - training_graph: the FutureDuet model before `deploy()` (its auxiliary parts are present but
