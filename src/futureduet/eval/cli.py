@@ -27,6 +27,9 @@ def _parser() -> argparse.ArgumentParser:
                         "(plain WebsocketClientPolicy: one query per replan, no extensions)")
     s.add_argument("--out", required=True, help="output directory (re-running resumes)")
     s.add_argument("--workers", type=int, default=1)
+    s.add_argument("--max-worker-restarts", type=int, default=2, metavar="N",
+                   help="with --workers > 1: replace a pool whose worker died (a native crash) up to N times, "
+                        "rerunning its unfinished episodes from their start (default 2)")
     s.add_argument("--image-size", type=int, default=None,
                    help="square render side of every camera (default: the policy's main image side, else 64); "
                         "a checkpoint resizes each view to its own size with the training rule")
@@ -67,6 +70,7 @@ def main(argv: list[str]) -> int:
         p.print_help(sys.stderr)
         return 2
     from futureduet.eval.sim_eval import EvalConfig, markdown_table, run_eval
+    from futureduet.eval.worker_pool import WorkerCrashError
 
     if args.seeds_from and (args.episodes is not None or args.seed is not None):
         print("futureduet eval: error: --seeds-from takes the episodes and seeds from that file; "
@@ -80,9 +84,9 @@ def main(argv: list[str]) -> int:
                          tasks=tuple(t for t in args.tasks.split(",") if t), replan_steps=args.replan_steps,
                          num_steps=args.num_steps, temporal_ensemble=args.temporal_ensemble, videos=args.videos, allow_demo_seeds=args.allow_demo_seeds,
                          progress=not args.no_progress, seeds_from=args.seeds_from, client=args.client,
-                         compile=args.compile, batch=args.batch)
+                         compile=args.compile, batch=args.batch, max_worker_restarts=args.max_worker_restarts)
         summary = run_eval(cfg)
-    except (UnknownNameError, ValueError, ConnectionError, FileNotFoundError) as e:
+    except (UnknownNameError, ValueError, ConnectionError, FileNotFoundError, WorkerCrashError) as e:
         print(f"futureduet eval: error: {e}", file=sys.stderr)
         return 2
     print(markdown_table(summary))

@@ -28,9 +28,7 @@ import os
 import socket
 import threading
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, replace
-from multiprocessing import get_context
 from pathlib import Path
 from urllib.parse import urlparse
 
@@ -39,6 +37,7 @@ import numpy as np
 from futureduet.client import ActionChunkBroker, replan_steps_from
 from futureduet.client.broker import check_temporal_ensemble
 from futureduet.eval.stats import rate_summary
+from futureduet.eval.worker_pool import run_jobs
 from futureduet.json_files import read_json_object
 from futureduet.sim.suites import EVAL_SEED_BASE, SuiteSpec, get_suite, resolve_run
 
@@ -75,6 +74,9 @@ class EvalConfig:
     # Checkpoints only: run this many episodes of a task at once per worker, their re-planning
     # calls batched into one model call (eval/batched.py); the same seeds and per-episode noise.
     batch: int = 1
+    # --workers > 1: how many times a pool whose worker died (a native crash) is replaced, its
+    # unfinished episodes rerun (eval/worker_pool.py), before the evaluation stops.
+    max_worker_restarts: int = 2
 
 
 # ---- policies -------------------------------------------------------------------------------------
@@ -300,7 +302,11 @@ def _episode(cfg: EvalConfig, env, policy, meta: dict, task: str, seed: int, vid
         out["video"] = str(path.relative_to(root))
     path = root / "episodes" / task / f"seed_{seed:07d}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(out))
+    # Written whole or not at all: a worker killed mid-write must not leave a truncated row that
+    # the resume (and the crash recovery of eval/worker_pool.py) would read as finished.
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(out))
+    os.replace(tmp, path)
     return out
 
 
@@ -370,6 +376,8 @@ def run_eval(cfg: EvalConfig) -> dict:
         raise ValueError("--client openpi drives a ws:// server; --policy is not a ws:// address")
     plan = seed_plan(cfg, suite, tasks)
     check_compile(cfg.compile, kind, cfg.policy)
+    if cfg.max_worker_restarts < 0:
+        raise ValueError(f"--max-worker-restarts must be >= 0 (got {cfg.max_worker_restarts})")
     if cfg.batch < 1:
         raise ValueError(f"--batch must be >= 1 (got {cfg.batch})")
     if cfg.batch > 1 and kind != "checkpoint":
@@ -406,17 +414,16 @@ def run_eval(cfg: EvalConfig) -> dict:
     # One OpenMP thread per worker: several workers x several spin-waiting threads on a small CPU
     # made a 200-step episode take minutes instead of seconds. Spawned workers inherit this.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    restarts = 0  # worker pools restarted after a worker's native crash (eval/worker_pool.py)
     if cfg.batch > 1:
         by_task: dict[str, list[tuple[int, bool]]] = {}
         for task, seed, video in jobs:
             by_task.setdefault(task, []).append((seed, video))
         if cfg.workers > 1 and len(by_task) > 1:
-            with ProcessPoolExecutor(cfg.workers, mp_context=get_context("spawn")) as pool:
-                pending = {pool.submit(eval_batch_job, cfg_dict, t, items) for t, items in by_task.items()}
-                while pending:
-                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for f in done:
-                        results.extend(_report_one(r, bar) for r in f.result())
+            restarts = run_jobs(eval_batch_job, [(cfg_dict, t, items) for t, items in by_task.items()],
+                                cfg.workers, lambda rows: results.extend(_report_one(r, bar) for r in rows),
+                                remaining=lambda job: _unfinished_batch(job, out, results, bar),
+                                max_restarts=cfg.max_worker_restarts, warn=bar.write)
         else:
             lock = threading.Lock()
 
@@ -427,12 +434,10 @@ def run_eval(cfg: EvalConfig) -> dict:
             for t, items in by_task.items():
                 eval_batch_job(cfg_dict, t, items, on_done=report)
     elif cfg.workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(cfg.workers, mp_context=get_context("spawn")) as pool:
-            pending = {pool.submit(eval_job, cfg_dict, *j) for j in jobs}
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for f in done:
-                    results.append(_report_one(f.result(), bar))
+        restarts = run_jobs(eval_job, [(cfg_dict, *j) for j in jobs], cfg.workers,
+                            lambda row: results.append(_report_one(row, bar)),
+                            remaining=lambda job: _unfinished_episode(job, out, results, bar),
+                            max_restarts=cfg.max_worker_restarts, warn=bar.write)
     else:
         for j in jobs:
             results.append(_report_one(eval_job(cfg_dict, *j), bar))
@@ -442,7 +447,7 @@ def run_eval(cfg: EvalConfig) -> dict:
     summary = summarize(cfg, tasks, results, plan)
     summary["throughput"] = {"seconds": round(elapsed, 1), "new_episodes": len(jobs), "env_steps": new_steps,
                              "env_steps_per_s": round(new_steps / max(elapsed, 1e-9), 1),
-                             "workers": cfg.workers, "batch": cfg.batch}
+                             "workers": cfg.workers, "batch": cfg.batch, "worker_restarts": restarts}
     write_reports(out, summary)
     return summary
 
@@ -469,6 +474,35 @@ def check_resume_settings(out: Path, cfg: EvalConfig) -> None:
                              "use a new --out, or the same settings to resume")
     else:
         path.write_text(json.dumps(now, indent=1))
+
+
+def _finished_row(out: Path, task: str, seed: int) -> dict | None:
+    """The row of an episode already on disk under OUT, or None."""
+    path = out / "episodes" / task / f"seed_{seed:07d}.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _unfinished_episode(job: tuple, out: Path, results: list, bar) -> tuple | None:
+    """After a worker crash: None if the job's episode reached the disk (its row is reported), else the job."""
+    _, task, seed, _ = job
+    row = _finished_row(out, task, seed)
+    if row is None:
+        return job
+    results.append(_report_one(row, bar))
+    return None
+
+
+def _unfinished_batch(job: tuple, out: Path, results: list, bar) -> tuple | None:
+    """After a worker crash: the batch job's episodes not yet on disk (the others are reported)."""
+    cfg_dict, task, items = job
+    left = []
+    for seed, video in items:
+        row = _finished_row(out, task, seed)
+        if row is None:
+            left.append((seed, video))
+        else:
+            results.append(_report_one(row, bar))
+    return (cfg_dict, task, left) if left else None
 
 
 def _report_one(row: dict, bar) -> dict:
