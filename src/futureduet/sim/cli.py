@@ -22,6 +22,11 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=int, default=0, help="first demo seed (seeds < 1,000,000)")
     d.add_argument("--tasks", default="", help="comma-separated subset of the suite's tasks")
     d.add_argument("--tail-steps", type=int, default=4, help="extra steps recorded after success")
+    d.add_argument("--action-noise", type=float, default=0.0, metavar="SIGMA",
+                   help="DART: execute the expert's action plus Ornstein-Uhlenbeck noise of this std "
+                        "(action units), record the expert's own action (default 0: clean demos)")
+    d.add_argument("--action-noise-tau", type=float, default=10.0, metavar="STEPS",
+                   help="correlation time of --action-noise in control steps (default 10)")
     d.add_argument("--no-progress", action="store_true")
 
     s = sub.add_parser("show", help="grid of frames with oracle mask and skeleton overlays")
@@ -44,6 +49,7 @@ def main(argv: list[str]) -> int:
             cfg = DemoConfig(suite=args.suite, setting=args.setting, episodes=args.episodes,
                              out=args.out, workers=args.workers, image_size=args.image_size,
                              seed=args.seed, tail_steps=args.tail_steps, progress=not args.no_progress,
+                             action_noise=args.action_noise, action_noise_tau=args.action_noise_tau,
                              tasks=tuple(t for t in args.tasks.split(",") if t))
             report = run_demos(cfg)
             print(f"wrote {report['episodes']} episodes / {report['frames']} frames to {args.out} "

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from futureduet.sim.execution_noise import ExecutionNoise
 from futureduet.sim.suites import EVAL_SEED_BASE, get_suite, resolve_run
 
 _ENV_CACHE: dict = {}
@@ -44,6 +45,11 @@ class DemoConfig:
     tail_steps: int = 4
     max_attempts_factor: int = 3
     progress: bool = True
+    # DART (sim/execution_noise.py): the executed action is the expert's plus Ornstein-Uhlenbeck
+    # noise of this stationary std (action units) and correlation time (steps); the recorded
+    # action stays the expert's. 0: clean demos, the protocol of every published anchor.
+    action_noise: float = 0.0
+    action_noise_tau: float = 10.0
 
 
 def _cached_env(suite_name: str, task_name: str, setting: str, size: int):
@@ -61,13 +67,16 @@ def _stage_path(out: Path, task: str, seed: int) -> Path:
 
 
 def demo_job(suite: str, task: str, setting: str, size: int, seed: int, out: str,
-             tail_steps: int) -> dict:
+             tail_steps: int, action_noise: float = 0.0, action_noise_tau: float = 10.0) -> dict:
     """Worker entry: one expert attempt; a success is written to staging/ before returning."""
     from futureduet.sim.rollout import ExpertPolicy, run_episode
 
     try:
         env = _cached_env(suite, task, setting, size)
-        res = run_episode(env, ExpertPolicy(env), seed, record=True, oracle=True, tail_steps=tail_steps)
+        noise = (ExecutionNoise(action_noise, action_noise_tau, env.suite.action_dim)
+                 if action_noise > 0 else None)
+        res = run_episode(env, ExpertPolicy(env), seed, record=True, oracle=True, tail_steps=tail_steps,
+                          execution_noise=noise)
     except Exception as e:  # noqa: BLE001 - reported per attempt; the other attempts carry on
         return {"task": task, "seed": seed, "success": False, "length": 0, "seconds": 0.0,
                 "error": f"{type(e).__name__}: {e}"}
@@ -97,6 +106,13 @@ def run_demos(cfg: DemoConfig) -> dict:
     max_attempts = max(cfg.episodes * cfg.max_attempts_factor, cfg.episodes + 3)
     if cfg.seed < 0 or cfg.seed + max_attempts > EVAL_SEED_BASE:
         raise ValueError(f"demo seeds must lie in [0, {EVAL_SEED_BASE}) (evaluation seeds start there)")
+    if cfg.action_noise > 0:  # checked here, before any attempt, with the flags' names
+        try:
+            ExecutionNoise(cfg.action_noise, cfg.action_noise_tau, suite.action_dim)
+        except ValueError as e:
+            raise ValueError(f"--action-noise / --action-noise-tau: {e}") from None
+    elif cfg.action_noise < 0:
+        raise ValueError(f"--action-noise must be >= 0 (got {cfg.action_noise})")
     out = Path(cfg.out)
     (out / "staging").mkdir(parents=True, exist_ok=True)
     _check_same_config(out, cfg)
@@ -122,7 +138,8 @@ def run_demos(cfg: DemoConfig) -> dict:
                 s = next_seed[t.name]
                 next_seed[t.name] += 1
                 tried[t.name].add(s)
-                args = (cfg.suite, t.name, cfg.setting, cfg.image_size, s, str(out), cfg.tail_steps)
+                args = (cfg.suite, t.name, cfg.setting, cfg.image_size, s, str(out), cfg.tail_steps,
+                        cfg.action_noise, cfg.action_noise_tau)
                 fut = pool.submit(demo_job, *args) if pool else _Done(demo_job(*args))
                 inflight[fut] = t.name
                 busy += 1
@@ -155,6 +172,8 @@ def run_demos(cfg: DemoConfig) -> dict:
     report["generation"] = {"seconds": round(elapsed, 1), "env_steps": steps,
                             "env_steps_per_s": round(steps / max(elapsed, 1e-9), 1),
                             "workers": cfg.workers}
+    report["action_noise"] = ({"kind": "ornstein-uhlenbeck (DART)", "sigma": cfg.action_noise,
+                               "tau_steps": cfg.action_noise_tau} if cfg.action_noise > 0 else None)
     (out / "demo_report.json").write_text(json.dumps(report, indent=2))
     return report
 
@@ -171,7 +190,10 @@ class _Done:
 
 def _check_same_config(out: Path, cfg: DemoConfig) -> None:
     path = out / "staging" / "config.json"
-    mine = {k: v for k, v in asdict(cfg).items() if k in ("suite", "setting", "image_size", "tail_steps")}
+    keys = ("suite", "setting", "image_size", "tail_steps")
+    if cfg.action_noise > 0:  # clean demos keep the record they always had, so old staging resumes
+        keys += ("action_noise", "action_noise_tau")
+    mine = {k: v for k, v in asdict(cfg).items() if k in keys}
     if path.exists():
         theirs = json.loads(path.read_text())
         if theirs != mine:

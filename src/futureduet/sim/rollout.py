@@ -16,6 +16,7 @@ from typing import Protocol
 import numpy as np
 
 from futureduet.sim.base_env import BenchEnv
+from futureduet.sim.execution_noise import ExecutionNoise
 from futureduet.sim.suites import SuiteSpec, TaskSpec, dataset_key
 
 
@@ -92,12 +93,16 @@ def side_by_side(obs: dict, keys: tuple[str, ...]) -> np.ndarray:
 
 
 def run_episode(env: BenchEnv, policy: StepPolicy, seed: int, *, record: bool = False, oracle: bool = False, video: bool = False,
-                tail_steps: int = 0) -> EpisodeResult:
+                tail_steps: int = 0, execution_noise: ExecutionNoise | None = None) -> EpisodeResult:
     """Reset with `seed`; step until success (+ `tail_steps` expert-free extra steps of the same
-    policy, so demos show the settled end state) or the task's time limit."""
+    policy, so demos show the settled end state) or the task's time limit. With
+    `execution_noise` (DART, sim/execution_noise.py) the env executes the policy's action plus
+    noise, and the policy's own action is what is recorded."""
     t0 = time.time()
     obs = env.reset(seed)
     policy.reset()
+    if execution_noise is not None:
+        execution_noise.reset(seed)
     suite = env.suite
     img_keys = suite.image_keys
     buf: dict[str, list] = {k: [] for k in (*img_keys, "observation/state", "action", "success")}
@@ -119,7 +124,7 @@ def run_episode(env: BenchEnv, policy: StepPolicy, seed: int, *, record: bool = 
             m, p = env.oracle_frame()
             masks.append(m)
             links.append(p)
-        step = env.step(action)
+        step = env.step(action if execution_noise is None else execution_noise.perturb(action))
         obs = step.obs
         success = success or step.success
         for k, v in env_progress().items():  # the last value, and the closest the episode came
