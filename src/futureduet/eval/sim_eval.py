@@ -300,7 +300,7 @@ def _episode(cfg: EvalConfig, env, policy, meta: dict, task: str, seed: int, vid
         path = root / "videos" / f"{task}_seed{seed}.mp4"
         write_mp4(path, np.stack(res.video), suite.fps)
         out["video"] = str(path.relative_to(root))
-    path = root / "episodes" / task / f"seed_{seed:07d}.json"
+    path = episode_path(root, task, seed)
     path.parent.mkdir(parents=True, exist_ok=True)
     # Written whole or not at all: a worker killed mid-write must not leave a truncated row that
     # the resume (and the crash recovery of eval/worker_pool.py) would read as finished.
@@ -398,9 +398,9 @@ def run_eval(cfg: EvalConfig) -> dict:
     jobs, results = [], []
     for t in tasks:
         for i, seed in enumerate(plan[t.name]):
-            done = out / "episodes" / t.name / f"seed_{seed:07d}.json"
-            if done.exists():
-                results.append(json.loads(done.read_text()))
+            row = _finished_row(out, t.name, seed)
+            if row is not None:
+                results.append(row)
             else:
                 video = i == 0 and tasks.index(t) < cfg.videos
                 jobs.append((t.name, seed, video))
@@ -476,9 +476,14 @@ def check_resume_settings(out: Path, cfg: EvalConfig) -> None:
         path.write_text(json.dumps(now, indent=1))
 
 
+def episode_path(out: Path, task: str, seed: int) -> Path:
+    """OUT/episodes/TASK/seed_N.json: one finished episode's row (the resume cache)."""
+    return out / "episodes" / task / f"seed_{seed:07d}.json"
+
+
 def _finished_row(out: Path, task: str, seed: int) -> dict | None:
-    """The row of an episode already on disk under OUT, or None."""
-    path = out / "episodes" / task / f"seed_{seed:07d}.json"
+    """The row of an episode already on disk under OUT (resume, crash recovery), or None."""
+    path = episode_path(out, task, seed)
     return json.loads(path.read_text()) if path.is_file() else None
 
 
