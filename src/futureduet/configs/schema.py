@@ -21,6 +21,7 @@ from typing import Literal
 WristPathway = Literal["none", "unified", "separate"]
 WristTarget = Literal["none", "rgb", "latent"]
 WristEncoderKind = Literal["online", "teacher"]
+OnlineWristArch = Literal["tubelet_vit", "spatial_softmax"]
 CodecKind = Literal["pixel", "wan_vae"]
 OffsetSampling = Literal["sampled", "fixed"]
 TeacherKind = Literal["vjepa2", "vjepa2_1", "tiny_vjepa2"]
@@ -167,7 +168,12 @@ class WristConfig:
     # frames. Equal to (a multiple of) replan_steps: a client that sends only the frames it plans
     # on, as openpi's examples do, gives the model exactly the training-time history.
     history_stride: int = 1
-    # Lightweight online encoder E^w: tubelet ViT.
+    # Lightweight online encoder E^w: the paper's tubelet ViT, or (not in the paper; recipe study)
+    # `spatial_softmax`: a small CNN whose per-map expected (x, y) are its tokens
+    # (models/keypoint_wrist_encoder.py; uses encoder_dim/layers/heads too).
+    online_arch: OnlineWristArch = "tubelet_vit"
+    keypoints: int = 16  # spatial_softmax: maps (tokens) per frame
+    cnn_channels: int = 32  # spatial_softmax: trunk width
     encoder_dim: int = 384
     encoder_layers: int = 4
     encoder_heads: int = 6
@@ -398,6 +404,11 @@ class FutureDuetConfig:
                 errs.append(f"wrist.image_size {self.wrist.image_size} must be divisible by wrist.patch_size {p}")
             if self.wrist.history % self.wrist.tubelet_size:
                 errs.append("wrist.history must be a multiple of wrist.tubelet_size")
+            if self.wrist.online_arch not in ("tubelet_vit", "spatial_softmax"):
+                errs.append(f"wrist.online_arch must be 'tubelet_vit' or 'spatial_softmax', got {self.wrist.online_arch!r}")
+            if self.wrist.keypoints < 1 or self.wrist.cnn_channels < 1:
+                errs.append(f"wrist.keypoints ({self.wrist.keypoints}) and wrist.cnn_channels "
+                            f"({self.wrist.cnn_channels}) must be >= 1")
             if self.wrist.history_stride < 1:
                 errs.append(f"wrist.history_stride must be >= 1, got {self.wrist.history_stride}")
         if len(self.wrist_camera_keys) < self.wrist.num_views and self.uses_wrist_views:

@@ -43,7 +43,7 @@ class OnlineWristEncoder(nn.Module):
     def forward(self, wrist: torch.Tensor) -> torch.Tensor:
         """wrist (B, V, T, 3, h, w) in [-1, 1] -> H^w (B, V*N_w, d_w)."""
         b, v = wrist.shape[:2]
-        _check_wrist(wrist, self.cfg)
+        check_wrist_images(wrist, self.cfg)
         x = rearrange(wrist, "b v t c h w -> (b v) c t h w")
         x = self.patch(x.to(self.patch.weight.dtype))  # (B*V, d, T', h', w')
         x = rearrange(x, "(b v) d t h w -> b v (t h w) d", b=b, v=v)
@@ -74,18 +74,24 @@ class TeacherWristEncoder(nn.Module):
 
     def forward(self, wrist: torch.Tensor) -> torch.Tensor:
         b, v = wrist.shape[:2]
-        _check_wrist(wrist, self.cfg)
+        check_wrist_images(wrist, self.cfg)
         with torch.no_grad():
             z = self.teacher.encode_full(wrist.flatten(0, 1))  # (B*V, N, D_t), N = tokens_per_view
         z = self.proj(z.to(self.proj.weight.dtype)).unflatten(0, (b, v)) + self.view_embed[:, :v]
         return self.norm(z.flatten(1, 2))
 
 
-def _check_wrist(wrist: torch.Tensor, cfg: WristConfig) -> None:
+def check_wrist_images(wrist: torch.Tensor, cfg: WristConfig) -> None:
     want = (cfg.num_views, cfg.history, 3, *cfg.image_size)
     if wrist.ndim != 6 or tuple(wrist.shape[1:]) != want:
         raise ValueError(f"wrist_images must be (B, {', '.join(map(str, want))}), got {tuple(wrist.shape)}")
 
 
 def build_wrist_encoder(cfg: WristConfig) -> nn.Module:
-    return TeacherWristEncoder(cfg) if cfg.encoder == "teacher" else OnlineWristEncoder(cfg)
+    if cfg.encoder == "teacher":
+        return TeacherWristEncoder(cfg)
+    if cfg.online_arch == "spatial_softmax":
+        from futureduet.models.keypoint_wrist_encoder import KeypointWristEncoder  # it imports this module
+
+        return KeypointWristEncoder(cfg)
+    return OnlineWristEncoder(cfg)
