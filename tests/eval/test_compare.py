@@ -120,3 +120,29 @@ def test_a_model_of_an_earlier_comparison_is_compared_on_its_pooled_row(tmp_path
         compare([("b", str(tmp_path / "b0")), ("z", f"{tmp_path / 'c1'}#z")])
     with pytest.raises(CompareError, match="records its evaluation seeds"):
         compare([("a", f"{tmp_path / 'c0.json'}#a")])
+
+
+def test_over_seeds_is_welchs_t_interval_on_the_seed_means(tmp_path):
+    from futureduet.eval.compare import welch_seed_diff
+
+    # Equal n and variances: Welch's df is 2n - 2 = 2, t(0.975, 2) = 4.3027 (tables); se = sqrt(1 + 1).
+    w = welch_seed_diff([1.0, 3.0], [0.0, 2.0])
+    assert w["mean_diff"] == 1.0 and w["df"] == pytest.approx(2.0) and not w["separated"]
+    assert w["ci95"] == pytest.approx([1 - 4.3027 * 2**0.5, 1 + 4.3027 * 2**0.5], abs=1e-3)
+    assert welch_seed_diff([0.5], [0.1, 0.2]) is None  # one seed: no spread to test against
+    flat = welch_seed_diff([0.5, 0.5], [0.1, 0.1])
+    assert flat["ci95"] is None and not flat["separated"]
+    # In a comparison: separated over episodes (many episodes per seed) yet not over 2 seeds apart.
+    for name, ks in {"a": (9, 5), "b": (2, 3)}.items():
+        for i, k in enumerate(ks):
+            _results(tmp_path / f"{name}{i}", {"push": [True] * k + [False] * (10 - k)})
+    assert main(["compare", "--model", f"a={tmp_path / 'a*'}", "--model", f"b={tmp_path / 'b*'}",
+                 "--out", str(tmp_path / "cmp")]) == 0
+    c = json.loads((tmp_path / "cmp" / "compare.json").read_text())
+    d = c["differences"]["a - b"]
+    assert d["separated"] and not d["over_seeds"]["separated"]
+    assert d["over_seeds"]["ci95"] == pytest.approx(welch_seed_diff([0.9, 0.5], [0.2, 0.3])["ci95"])
+    assert "Over training seeds (2 and 2): +0.450" in (tmp_path / "cmp" / "compare.md").read_text()
+    assert main(["summary", "--cell", f"one={tmp_path / 'cmp'}", "--out", str(tmp_path / "sum")]) == 0
+    md = (tmp_path / "sum" / "summary.md").read_text()
+    assert "| +0.450 [" in md and "] no |" in md and "1 cells with >= 2 seeds per model" in md

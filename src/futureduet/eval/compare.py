@@ -14,7 +14,10 @@ Per pair of models (each against the first) it gives the difference of mean succ
 with a 95% interval: Newcombe's hybrid score interval (method 10) for each task's difference of
 two independent proportions, combined as the mean of the task differences with the half-widths
 added in quadrature (tasks are independent episodes). An ordering is called "separated" only
-when that interval excludes 0.
+when that interval excludes 0. That interval sees evaluation noise only; beside it, with >= 2
+training seeds per model, `over_seeds` is Welch's t interval for the difference of the seed means
+(each seed's mean success over tasks): it sees seed-to-seed spread too, at the cost of few degrees
+of freedom, and is the stricter test.
 
 A model can also be one model of an earlier comparison, `--model NAME=COMPARE.json#MODEL` (its
 run directories may be gone): its pooled row is used as it is, and it must have met the same
@@ -102,6 +105,24 @@ def combine_task_differences(parts: list[tuple[float, float, float]]) -> tuple[f
     return d, (lo, hi)
 
 
+def welch_seed_diff(a: list[float], b: list[float]) -> dict | None:
+    """Welch's two-sample t interval (95%, scipy) for mean(a) - mean(b), a and b the per-training-
+    seed mean successes of two models; None unless both have >= 2 seeds. Seeds with no spread in
+    either model leave the t interval undefined: ci95 None, not separated."""
+    if len(a) < 2 or len(b) < 2:
+        return None
+    from scipy import stats
+
+    d = statistics.fmean(a) - statistics.fmean(b)
+    out = {"mean_diff": d, "seeds": [len(a), len(b)], "ci95": None, "df": None, "separated": False}
+    if statistics.variance(a) + statistics.variance(b) == 0:
+        return out
+    res = stats.ttest_ind(a, b, equal_var=False)
+    ci = res.confidence_interval(0.95)
+    lo, hi = float(ci.low), float(ci.high)
+    return {**out, "ci95": [lo, hi], "df": float(res.df), "separated": lo > 0 or hi < 0}
+
+
 def compared_model(spec: str) -> tuple[tuple, dict, dict | None, int | None]:
     """One model of an `eval compare` output, from 'PATH#MODEL': ((suite, setting, sorted tasks),
     its pooled row, its per-task seeds (None in outputs written before compare kept them), and its
@@ -166,7 +187,8 @@ def compare(models: list[tuple[str, str]]) -> dict:
                  for t in tasks]
         d, (lo, hi) = combine_task_differences(parts)
         diffs[f"{first} - {name}"] = {"mean_diff": d, "ci95": [lo, hi], "separated": lo > 0 or hi < 0,
-                                      "per_task": {t: {"diff": p[0], "ci95": [p[1], p[2]]} for t, p in zip(tasks, parts)}}
+                                      "per_task": {t: {"diff": p[0], "ci95": [p[1], p[2]]} for t, p in zip(tasks, parts)},
+                                      "over_seeds": welch_seed_diff(table[first]["seed_means"], table[name]["seed_means"])}
     return {"suite": suite, "setting": setting, "tasks": list(tasks),
             "episodes_per_task_per_run": len(task_seeds[tasks[0]]), "task_seeds": task_seeds,
             "seeds_not_recorded": unverified, "models": table, "differences": diffs}
@@ -196,7 +218,17 @@ def markdown(c: dict) -> str:
     for pair, d in c["differences"].items():
         verdict = "separated" if d["separated"] else "not separated (interval contains 0)"
         lines += ["", (f"Difference {pair}: {d['mean_diff']:+.3f}, 95% CI [{d['ci95'][0]:+.3f}, {d['ci95'][1]:+.3f}] "
-                      f"(Newcombe per task, combined): {verdict}.")]
+                      f"(Newcombe per task, combined; evaluation noise only): {verdict}.")]
+        w = d.get("over_seeds")
+        if w is None:
+            lines += ["", "Over training seeds: not tested (a model has fewer than 2 seeds)."]
+        elif w["ci95"] is None:
+            lines += ["", "Over training seeds: not tested (no seed-to-seed spread in either model)."]
+        else:
+            verdict = "separated" if w["separated"] else "not separated (interval contains 0)"
+            lines += ["", (f"Over training seeds ({w['seeds'][0]} and {w['seeds'][1]}): {w['mean_diff']:+.3f}, 95% CI "
+                          f"[{w['ci95'][0]:+.3f}, {w['ci95'][1]:+.3f}] (Welch t on the seeds' mean success, "
+                          f"{w['df']:.1f} df): {verdict}.")]
     for name in c.get("seeds_not_recorded") or []:
         lines += ["", (f"({name}: from a compare.json written before compare kept its seeds; it is matched on "
                       "suite, setting, tasks and episodes per task and run, not seed by seed.)")]

@@ -10,14 +10,19 @@ cell by cell". Nothing is recomputed: the rates, Wilson intervals and Newcombe d
 those of each compare.json, so a cell here always agrees with its own section.
 
 Writes SUMMARY/summary.json, SUMMARY/summary.md and SUMMARY/summary.png (a forest plot: each
-cell's difference with its 95% interval, the zero line, separated cells filled).
+cell's difference with its 95% interval, the zero line, separated cells filled, and under it in
+grey the interval over training seeds).
+
+The "over seeds" column is Welch's t interval on the training seeds' mean successes
+(`compare.welch_seed_diff`), taken from compare.json's `over_seeds`; a compare.json written before
+compare kept it gets it from its own `seed_means`, the same numbers.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from futureduet.eval.compare import CompareError, labelled_arg, run_command
+from futureduet.eval.compare import CompareError, labelled_arg, run_command, welch_seed_diff
 from futureduet.json_files import read_json_object
 
 
@@ -54,8 +59,11 @@ def summarize(cells: list[tuple[str, str]]) -> dict:
             v = c["models"][m]
             models[m] = {"mean_success": v["mean_success"], "seed_sd": v["seed_sd"],
                          "seeds": len(v["seed_means"]), **v["pooled"]}
+        seeds = d["over_seeds"] if "over_seeds" in d else welch_seed_diff(c["models"][a]["seed_means"],
+                                                                          c["models"][b]["seed_means"])
         rows.append({"cell": label, "suite": c["suite"], "setting": c["setting"], "tasks": len(c["tasks"]),
-                     "models": models, "mean_diff": d["mean_diff"], "ci95": d["ci95"], "separated": d["separated"]})
+                     "models": models, "mean_diff": d["mean_diff"], "ci95": d["ci95"], "separated": d["separated"],
+                     "over_seeds": seeds})
     return {"pair": pair, "models": [a, b], "cells": rows}
 
 
@@ -69,24 +77,37 @@ def _model(v: dict) -> str:
             f"{v['successes']}/{v['episodes']}")
 
 
+def _over_seeds(w: dict | None) -> str:
+    if w is None or w["ci95"] is None:
+        return "-"
+    return f"{_signed(w['mean_diff'])} [{_signed(w['ci95'][0])}, {_signed(w['ci95'][1])}] {'yes' if w['separated'] else 'no'}"
+
+
 def markdown(s: dict) -> str:
     a, b = s["models"]
     lines = [f"### {s['pair']}, every comparison", "",
              ("Mean success over tasks ± sd over training seeds, [pooled 95% Wilson interval], "
               "successes/episodes; difference of mean success with its 95% interval (Newcombe per task, "
-              "combined), from each cell's compare.json."), "",
-             f"| cell | tasks | seeds | {a} | {b} | difference [95% CI] | separated |",
-             "|---|---:|---:|---:|---:|---:|---|"]
+              "combined; evaluation noise only), from each cell's compare.json; over seeds: Welch's t "
+              "interval on the training seeds' mean successes (seed spread included; - with fewer than 2 "
+              "seeds per model)."), "",
+             f"| cell | tasks | seeds | {a} | {b} | difference [95% CI] | separated | over seeds [95% CI] |",
+             "|---|---:|---:|---:|---:|---:|---|---|"]
     for r in s["cells"]:
         seeds = {v["seeds"] for v in r["models"].values()}
         lines.append(f"| {r['cell']} | {r['tasks']} | {'/'.join(str(x) for x in sorted(seeds))} | "
                      f"{_model(r['models'][a])} | {_model(r['models'][b])} | "
                      f"{_signed(r['mean_diff'])} [{_signed(r['ci95'][0])}, {_signed(r['ci95'][1])}] | "
-                     f"{'yes' if r['separated'] else 'no'} |")
+                     f"{'yes' if r['separated'] else 'no'} | {_over_seeds(r.get('over_seeds'))} |")
     wins = sum(r["separated"] and r["mean_diff"] > 0 for r in s["cells"])
     losses = sum(r["separated"] and r["mean_diff"] < 0 for r in s["cells"])
     lines += ["", (f"{a} is separated above {b} in {wins} of {len(s['cells'])} cells and below it in {losses}; "
                    f"the other {len(s['cells']) - wins - losses} are not separated.")]
+    tested = [r["over_seeds"] for r in s["cells"] if r.get("over_seeds") and r["over_seeds"]["ci95"]]
+    up = sum(w["separated"] and w["mean_diff"] > 0 for w in tested)
+    down = sum(w["separated"] and w["mean_diff"] < 0 for w in tested)
+    lines += ["", (f"Over training seeds (Welch t, {len(tested)} cells with >= 2 seeds per model): {a} is separated "
+                   f"above {b} in {up} and below it in {down}.")]
     return "\n".join(lines) + "\n"
 
 
@@ -97,15 +118,19 @@ def plot(s: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     rows = s["cells"]
-    fig, ax = plt.subplots(figsize=(6.4, 0.55 * len(rows) + 1.4))
+    fig, ax = plt.subplots(figsize=(9.0, 0.55 * len(rows) + 1.6))
     for i, r in enumerate(rows):
         y = len(rows) - 1 - i
+        w = r.get("over_seeds")
+        if w and w["ci95"]:  # the wider interval over training seeds, drawn under the episodes' one
+            ax.plot(w["ci95"], [y - 0.18, y - 0.18], color="tab:grey", lw=1)
         lo, hi = r["ci95"]
         ax.plot([lo, hi], [y, y], color="tab:blue", lw=2)
         ax.plot([r["mean_diff"]], [y], "o", color="tab:blue", mfc="tab:blue" if r["separated"] else "white", ms=7)
     ax.axvline(0, color="grey", lw=1, ls="--")
     ax.set_yticks(range(len(rows)), [r["cell"] for r in reversed(rows)])
-    ax.set_xlabel(f"{s['pair']}: difference of mean success\n(95% CI; filled: separated from 0)")
+    ax.set_xlabel(f"{s['pair']}: difference of mean success\nblue: 95% CI over episodes (filled: separated from 0)\n"
+                  "grey: 95% CI over training seeds (Welch t)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
