@@ -4,7 +4,9 @@ E^w is a small tubelet ViT over all wrist views at once: each view's history (T 
 tubelets x patches, a learned spatio-temporal position and a view embedding (left/right, or a single
 wrist) are added, and a few transformer layers let the views attend to each other. It outputs
 H^w_t (B, V*N_w, d_w). It is trained online by the action loss and, through P_psi, by the wrist
-future objective; it is the only wrist module kept at deployment.
+future objective; it is the only wrist module kept at deployment. `wrist.online_arch =
+"spatial_softmax"` swaps it for a CNN + spatial-softmax encoder of the same output shape
+(models/keypoint_wrist_encoder.py; not in the paper).
 
 Legend: B batch, V wrist views, T history frames, N_w tokens per view, d_w encoder width.
 """
