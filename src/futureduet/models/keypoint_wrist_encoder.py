@@ -10,7 +10,8 @@ a few convolutions at full resolution, then per feature map a spatial softmax wh
 becomes one token (its position's Fourier features plus the map's softmax-weighted feature
 vector), with learned keypoint, frame and view embeddings; the same transformer layers as the ViT
 then let frames and views attend to each other. The output has the ViT's shape, so the
-interaction adapter, the wrist predictor and deployment are unchanged.
+interaction adapter, the wrist predictor and deployment are unchanged. Screened on mw-quick
+(docs/recipe.md, row 20): level with the ViT, and push still does not read the wrist.
 
 Legend: B batch, V wrist views, T history frames, K keypoints per frame, C trunk channels,
 d_w encoder width.
