@@ -83,3 +83,5 @@ def test_bad_settings_are_named():
         _cfg(online_arch="resnet")
     with pytest.raises(ConfigError, match="wrist.keypoints"):
         _cfg(keypoints=0)
+    with pytest.raises(ConfigError, match="deploys the teacher instead"):
+        _cfg(encoder="teacher", target="none")

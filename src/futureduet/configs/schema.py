@@ -395,6 +395,9 @@ class FutureDuetConfig:
             errs.append("wrist.pathway='none' has no wrist views: set wrist.target='none'")
         if self.wrist.encoder == "teacher" and self.wrist.pathway != "separate":
             errs.append("wrist.encoder='teacher' (deployed heavy encoder) needs wrist.pathway='separate'")
+        if self.wrist.encoder == "teacher" and self.wrist.online_arch != "tubelet_vit":
+            errs.append(f"wrist.online_arch={self.wrist.online_arch!r} shapes the online encoder; "
+                        "wrist.encoder='teacher' deploys the teacher instead (keep online_arch='tubelet_vit')")
         if self.wrist.pathway == "unified" and "rgb" not in self.main_targets and self.wrist.target == "rgb":
             errs.append("unified wrist future RGB is the video objective: keep 'rgb' in main_targets")
         if self.separate_wrist:

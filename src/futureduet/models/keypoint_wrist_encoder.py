@@ -2,8 +2,8 @@
 
 Not in the paper or Fast-WAM (off in every preset: `wrist.online_arch = "tubelet_vit"`). Measured
 on the embedded benchmark (docs/recipe.md): the tiny tubelet ViT cuts a 64 x 64 wrist frame into
-4 x 4 patches of 16 px, and the action expert's chunks barely change when the wrist frames are
-swapped between episodes, so where the object sits in the wrist view does not reach the actions.
+4 x 4 patches of 16 px, and push's action chunks do not change when its wrist frames are
+swapped between episodes, so where the puck sits in the wrist view does not reach the actions.
 This is the small-data visuomotor encoder of Levine et al. (2016), robomimic and Diffusion Policy:
 a few convolutions at full resolution, then per feature map a spatial softmax whose expected
 (x, y) is a position the downstream layers read as a number. Each keypoint of each history frame
