@@ -24,7 +24,7 @@ from einops import rearrange
 from torch import nn
 
 from futureduet.configs.schema import WristConfig
-from futureduet.models.scene_keypoints import token_coordinates
+from futureduet.models.scene_keypoints import fourier_positions, token_coordinates
 from futureduet.models.wrist_encoder import check_wrist_images, transformer_layers
 
 
@@ -72,8 +72,7 @@ class KeypointWristEncoder(nn.Module):
         b, v = wrist.shape[:2]
         check_wrist_images(wrist, self.cfg)
         xy, what = self.keypoints(rearrange(wrist, "b v t c h w -> (b v t) c h w"))
-        ang = xy[..., None] * self.freqs  # (N, K, 2, F)
-        tok = torch.cat([xy, ang.sin().flatten(2), ang.cos().flatten(2), what], dim=-1)
+        tok = torch.cat([fourier_positions(xy, self.freqs), what], dim=-1)
         tok = self.embed(tok.to(self.embed.weight.dtype))
         tok = rearrange(tok, "(b v t) k d -> b v t k d", b=b, v=v)
         tok = tok + self.keypoint_embed + self.frame_embed + self.view_embed[:, :v]

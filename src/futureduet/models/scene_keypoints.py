@@ -25,6 +25,13 @@ def token_coordinates(grid: tuple[int, int]) -> torch.Tensor:
     return torch.stack(torch.meshgrid(rows, cols, indexing="ij"), dim=-1).reshape(h * w, 2)
 
 
+def fourier_positions(xy: torch.Tensor, freqs: torch.Tensor) -> torch.Tensor:
+    """(..., 2) positions in [-1, 1] -> (..., 2 + 4F): the positions, then sin and cos of each at
+    the F frequencies `freqs` (a smooth code an MLP can read finer than the raw number)."""
+    ang = xy[..., None] * freqs  # (..., 2, F)
+    return torch.cat([xy, ang.sin().flatten(-2), ang.cos().flatten(-2)], dim=-1)
+
+
 class SceneKeypoints(nn.Module):
     """H^m (B, L, D) -> K tokens (B, K, D_a): per keypoint, a softmax over the L tokens, its
     expected (row, column), Fourier features of it through an MLP, plus a learned embedding of
@@ -57,8 +64,6 @@ class SceneKeypoints(nn.Module):
         return self.heatmaps(h_m).float() @ self.coords  # (B, K, L) @ (L, 2)
 
     def forward(self, h_m: torch.Tensor) -> torch.Tensor:
-        xy = self.positions(h_m)
-        ang = xy[..., None] * self.freqs  # (B, K, 2, F)
-        feats = torch.cat([xy, ang.sin().flatten(2), ang.cos().flatten(2)], dim=-1)
+        feats = fourier_positions(self.positions(h_m), self.freqs)
         dtype = self.encode[0].weight.dtype
         return self.encode(feats.to(dtype)) + self.index_embed.to(dtype)
