@@ -70,9 +70,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         stage(pl.demos, DemoConfig(suite=SUITE, setting="clean", episodes=a.episodes, out=str(data),
                                    workers=a.workers, progress=progress))  # also writes norm_stats.json
-        stage(pl.teacher, pl.TeacherConfig(model=model, data=(str(data),), out=str(teacher), steps=a.teacher_steps))
+        stage(pl.teacher, pl.TeacherConfig(model=model, data=(str(data),), out=str(teacher), steps=a.teacher_steps,
+                                           progress=progress))
         model = with_teacher(model, str(teacher))
-        stage(pl.cache, pl.CacheConfig(model=model, data=str(data), out=str(cache)))
+        stage(pl.cache, pl.CacheConfig(model=model, data=str(data), out=str(cache), progress=progress))
         trained = stage(pl.train, TrainConfig(
             model=model, out=str(run), data=str(data), cache=str(cache), **dict(recipe_for(model), steps=a.train_steps),
             batch_size=a.batch_size, save_every=max(a.train_steps // 4, 1), keep_last=2, threads=a.threads,

@@ -62,6 +62,7 @@ class TeacherConfig(PretrainSettings):
     model: FutureDuetConfig
     data: tuple[str, ...]
     out: str
+    progress: bool = False
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,7 @@ class CacheConfig:
     episodes_per_shard: int = 4
     batch_size: int = 16
     threads: int | None = None
+    progress: bool = False
 
 
 @dataclass(frozen=True)
@@ -173,7 +175,7 @@ def teacher(cfg: TeacherConfig) -> dict[str, Path]:
     """Pretrain the embedded V-JEPA-style wrist teacher."""
     from futureduet.targets.teacher_pretrain import pretrain_teacher
 
-    pretrain_teacher(cfg.model, list(cfg.data), cfg.out, cfg)
+    pretrain_teacher(cfg.model, list(cfg.data), cfg.out, cfg, progress=cfg.progress)
     return {"teacher": Path(cfg.out)}
 
 
@@ -195,7 +197,7 @@ def cache(cfg: CacheConfig) -> dict[str, Path]:
 
         torch.set_num_threads(cfg.threads)
     build_cache(cfg.model, cfg.data, cfg.out, episodes_per_shard=cfg.episodes_per_shard, workers=cfg.workers,
-                batch_size=cfg.batch_size, rank=0, world=1)
+                batch_size=cfg.batch_size, rank=0, world=1, progress=cfg.progress)
     return {"cache": Path(cfg.out)}
 
 

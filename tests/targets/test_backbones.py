@@ -104,12 +104,14 @@ def test_vjepa2_teacher_saved_loaded_and_recorded(tiny_dataset, tmp_path):
     assert man["tensors"]["wrist_latents"]["shape"] == [42, 1, cfg.wrist.teacher.tokens_per_view, 64]
 
 
-def test_teacher_pretrain_learns_and_loads(tiny_dataset, tmp_path):
+def test_teacher_pretrain_learns_and_loads(tiny_dataset, tmp_path, capsys):
     from futureduet.models.teacher import build_teacher
     from futureduet.targets import teacher_cli
 
     assert teacher_cli.main(["pretrain", "--config", "tiny", "--data", str(tiny_dataset), "--out", str(tmp_path / "t"),
                              "--steps", "8", "--batch-size", "2", "--lr", "2e-3"]) == 0
+    out = capsys.readouterr()
+    assert "8/8" in out.err and "step     7  loss" in out.out  # the bar, and the log lines beside it
     info = json.loads((tmp_path / "t" / "futureduet_teacher.json").read_text())
     assert info["train_loss_last"] < info["train_loss_first"]
     assert info["data"][0]["episodes"] == 3

@@ -196,3 +196,27 @@ def test_a_relative_and_an_absolute_weights_path_give_the_same_fingerprint(tmp_p
     # A different directory is a different teacher (or text encoder, or codec): still stale.
     for other in (with_paths("T2", "enc", "vae"), with_paths("T", "enc2", "vae"), with_paths("T", "enc", "vae2")):
         assert config_fingerprint(other) != config_fingerprint(rel)
+
+
+def test_progress_bar_counts_current_shards_as_done(tiny_dataset, tiny_cache, tmp_path, capsys):
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(tiny_cache, out)
+    summary = build_cache(futureduet.get_config("tiny"), tiny_dataset, out, episodes_per_shard=2, rank=0, world=1,
+                          progress=True)
+    n = summary["shards_mine"]
+    assert summary["built"] == [] and n >= 2
+    assert f"{n}/{n}" in capsys.readouterr().err
+
+
+def test_two_worker_build_with_progress(tiny_dataset, tiny_cache, tmp_path, capsys):
+    # The process-pool path: spawned workers report each shard to the parent's bar through a queue.
+    out = tmp_path / "c"
+    summary = build_cache(futureduet.get_config("tiny"), tiny_dataset, out, episodes_per_shard=2, workers=2,
+                          rank=0, world=1, progress=True)
+    n = summary["shards_total"]
+    assert sorted(summary["built"]) == [f"shard-{i:05d}" for i in range(n)]
+    assert f"{n}/{n}" in capsys.readouterr().err
+    assert verify_cache(out) == []
+    assert sorted(_files(out)) == sorted(_files(tiny_cache))

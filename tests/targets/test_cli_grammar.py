@@ -181,3 +181,10 @@ def test_bench_latency_config_and_deprecated_preset(tmp_path, capsys):
     assert "--preset is deprecated, use --config" in capsys.readouterr().err
     a, b = (json.loads((tmp_path / f"{n}.json").read_text()) for n in "ab")
     assert a["preset"] == b["preset"] == "tiny-bimanual"
+
+
+def test_no_progress_is_accepted_by_cache_and_teacher():
+    b = parse_command(cache_cli.BuildArgs, ["--config", "tiny", "--data", "D", "--out", "C", "--no-progress"], prog="t")
+    a = parse_command(teacher_cli.PretrainArgs, ["--data", "D", "--out", "T", "--no-progress"], prog="t")
+    assert (b.progress, a.progress) == (False, False)
+    assert parse_command(teacher_cli.PretrainArgs, ["--data", "D", "--out", "T"], prog="t").progress

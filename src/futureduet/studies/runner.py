@@ -264,7 +264,7 @@ class Study:
                     raise FileNotFoundError(f"--teacher {c.teacher}: no model.safetensors there")
             else:
                 pl.teacher(pl.TeacherConfig(model=get_config(self.preset), data=(str(self.data),),
-                                            out=str(self.teacher), steps=c.teacher_steps))
+                                            out=str(self.teacher), steps=c.teacher_steps, progress=self._bars()))
 
     def run_arm(self, arm: Arm, seed: int) -> dict:
         """One job: cache -> train -> eval -> deployed cost; its row of study.json."""

@@ -14,12 +14,14 @@ local processes split that list again. A rerun skips every finished, current sha
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import signal
 from dataclasses import asdict
 from pathlib import Path
+from queue import Empty
 
 import torch
 
@@ -267,8 +269,10 @@ def _text_fingerprint(out: Path) -> str | None:
         return None
 
 
-def _build_shards(args) -> list[str]:
-    cfg, data, out, plans, kw, skip_bad, cfp, threads = args
+def _build_shards(args, on_shard=None) -> list[str]:
+    cfg, data, out, plans, kw, skip_bad, cfp, threads, queue = args
+    if queue is not None:  # a worker process reports each finished shard to the parent's progress bar
+        on_shard = queue.put
     if threads:
         torch.set_num_threads(threads)
     ds = LeRobotDataset(data)
@@ -278,12 +282,16 @@ def _build_shards(args) -> list[str]:
     for plan in plans:
         sfp = source_fingerprint(ds, plan)
         if check_shard(out, plan, config_fingerprint=cfp, source_fingerprint=sfp) is None:
+            if on_shard:
+                on_shard(plan.name)
             continue
         tensors, bad = builder.shard(plan, skip_bad)
         write_shard(out, plan, tensors, {"config_fingerprint": cfp, "config_fields": target_config_fields(cfg),
                                              "source_fingerprint": sfp, "producers": prods,
                                              "skipped": [vars(b) for b in bad]})
         done.append(plan.name)
+        if on_shard:
+            on_shard(plan.name)
         # Test hooks: an exception, or a SIGKILL of this very process, right after a shard is written.
         if os.environ.get("FUTUREDUET_CACHE_FAIL_AFTER") == plan.name:
             raise RuntimeError(f"injected failure after {plan.name}")
@@ -294,10 +302,13 @@ def _build_shards(args) -> list[str]:
 
 def build_cache(cfg, data, out, *, episodes_per_shard: int = 4, workers: int = 1, batch_size: int = 16,
                 sam3_path=None, vocabulary=None, robot=None, skip_bad: bool = False, device: str = "cpu",
-                rank: int | None = None, world: int | None = None) -> dict:
-    """Build (or finish) the cache; returns a summary. Ranks default to accelerate's PartialState."""
+                rank: int | None = None, world: int | None = None, progress: bool = False) -> dict:
+    """Build (or finish) the cache; returns a summary. Ranks default to accelerate's PartialState.
+    `progress` draws a tqdm bar over this rank's shards (already-current shards count as done)."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
+
+    from tqdm import tqdm
 
     out, data = Path(out), Path(data)
     if rank is None or world is None:
@@ -318,13 +329,28 @@ def build_cache(cfg, data, out, *, episodes_per_shard: int = 4, workers: int = 1
             build_text(cfg, ds, out)
     mine = plans[rank::world]
     kw = {"sam3_path": sam3_path, "vocabulary": vocabulary, "robot": robot, "batch_size": batch_size, "device": device}
-    jobs = [(cfg, data, out, mine[i::workers], kw, skip_bad, cfp, max(1, (os.cpu_count() or 1) // workers) if workers > 1 else 0)
-            for i in range(max(1, workers))]
-    if workers <= 1:
-        built = _build_shards(jobs[0])
-    else:
-        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-            built = [n for r in pool.map(_build_shards, jobs) for n in r]
+    threads = max(1, (os.cpu_count() or 1) // workers) if workers > 1 else 0
+    bar = tqdm(total=len(mine), desc=f"cache {out.name}" + (f" rank {rank}" if world > 1 else ""), unit="shard",
+               dynamic_ncols=True, disable=not progress)
+    with bar:
+        if workers <= 1:
+            built = _build_shards((cfg, data, out, mine, kw, skip_bad, cfp, threads, None), on_shard=lambda _: bar.update(1))
+        else:
+            ctx = mp.get_context("spawn")
+            with contextlib.ExitStack() as stack:
+                # A manager queue (picklable into spawned workers) carries each finished shard to the bar.
+                queue = stack.enter_context(ctx.Manager()).Queue() if progress else None
+                pool = stack.enter_context(ProcessPoolExecutor(workers, mp_context=ctx))
+                futures = [pool.submit(_build_shards, (cfg, data, out, mine[i::workers], kw, skip_bad, cfp, threads, queue))
+                           for i in range(workers)]
+                while queue is not None and not all(f.done() for f in futures):
+                    with contextlib.suppress(Empty):
+                        queue.get(timeout=0.5)
+                        bar.update(1)
+                while queue is not None and not queue.empty():  # shards finished in the last poll
+                    queue.get()
+                    bar.update(1)
+                built = [n for f in futures for n in f.result()]
     skipped = []
     for p in mine:  # skipped episodes are listed, never silently dropped
         mpath = out / "shards" / f"{p.name}.json"

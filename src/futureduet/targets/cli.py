@@ -2,7 +2,7 @@
 
     futureduet cache --config NAME --data DATASET --out CACHE [--model.<field> V] [--workers K]
                      [--episodes-per-shard N] [--teacher DIR] [--sam3 DIR --vocabulary FILE] [--robot FILE]
-                     [--skip-bad-episodes]
+                     [--skip-bad-episodes] [--no-progress]
     futureduet cache verify CACHE [--config NAME] [--data DATASET] [--no-checksum]
     futureduet cache show CACHE|DATASET --episode E --out FILE.png [--cache CACHE] [--config NAME]
 
@@ -48,6 +48,7 @@ class BuildArgs:
     device: str = "cpu"
     # torch intra-op threads (1 is fastest on a busy CPU: tiny ops lose to thread contention)
     threads: int | None = None
+    progress: bool = True  # --no-progress: no tqdm bar over the shards
 
 
 @dataclass(frozen=True)
@@ -92,7 +93,7 @@ def _build(argv: list[str]) -> int:
     t0 = time.perf_counter()
     summary = build_cache(cfg, a.data, a.out, episodes_per_shard=a.episodes_per_shard, workers=a.workers,
                           batch_size=a.batch_size, sam3_path=a.sam3, vocabulary=a.vocabulary, robot=a.robot,
-                          skip_bad=a.skip_bad_episodes, device=a.device)
+                          skip_bad=a.skip_bad_episodes, device=a.device, progress=a.progress)
     summary["seconds"] = round(time.perf_counter() - t0, 2)
     print(json.dumps(summary))
     return 0

@@ -2,6 +2,7 @@
 
     futureduet teacher pretrain --config tiny --data DATASET [--data DATASET2 ...] --out DIR
                                 [--steps 300] [--batch-size 8] [--lr 1e-3] [--seed 0] [--model.<field> V]
+                                [--no-progress]
 
 Then: `futureduet cache --config tiny --data DATASET --teacher DIR --out CACHE`, and train with
 `futureduet train --config tiny --teacher DIR ...` so the model records which teacher made its targets.
@@ -30,6 +31,7 @@ class PretrainArgs(PretrainSettings):
     out: str
     model: FutureDuetConfig
     config: str = "tiny"
+    progress: bool = True  # --no-progress: no tqdm bar (the every-10% log lines stay)
 
 
 def main(argv: list[str]) -> int:
@@ -49,7 +51,7 @@ def main(argv: list[str]) -> int:
         if cfg.wrist.teacher.kind != "tiny_vjepa2":
             raise ConfigError(f"teacher pretrain trains the embedded 'tiny_vjepa2' teacher; config '{cfg.name}' uses "
                               f"'{cfg.wrist.teacher.kind}' (paper teachers are loaded from their released weights)")
-        info = pretrain_teacher(cfg, list(a.data), a.out, a)
+        info = pretrain_teacher(cfg, list(a.data), a.out, a, progress=a.progress)
     except (ConfigError, DataError, FileNotFoundError, ValueError) as e:
         print(f"futureduet teacher pretrain: error: {e}", file=sys.stderr)
         return 2

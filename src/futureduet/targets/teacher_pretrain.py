@@ -123,7 +123,9 @@ def jepa_loss(model, target, x: torch.Tensor, ctx: torch.Tensor, tgt: torch.Tens
 
 
 def pretrain_teacher(cfg, data_dirs, out, settings: PretrainSettings | None = None, *,
-                     weight_decay: float = 0.04, log=print) -> dict:
+                     weight_decay: float = 0.04, log=print, progress: bool = False) -> dict:
+    """Pretrain and save the teacher; `progress` draws a tqdm bar (the log lines are written above it)."""
+    from tqdm import tqdm
     from transformers import VJEPA2Model
 
     from futureduet.models.teacher import tiny_vjepa2_config
@@ -155,6 +157,7 @@ def pretrain_teacher(cfg, data_dirs, out, settings: PretrainSettings | None = No
 
     before = held_loss(model, target)
     history, t0 = [], time.perf_counter()
+    bar = tqdm(total=steps, desc="teacher", dynamic_ncols=True, disable=not progress)
     for step in range(steps):
         ctx, tgt = tube_mask(grid, mask_ratio, gen)
         loss = jepa_loss(model, target, clips.sample(batch_size, gen), ctx, tgt)
@@ -167,8 +170,13 @@ def pretrain_teacher(cfg, data_dirs, out, settings: PretrainSettings | None = No
             for p_t, p in zip(target.parameters(), model.parameters()):
                 p_t.mul_(ema).add_(p.detach(), alpha=1 - ema)
         history.append(loss.item())
+        bar.update(1)
+        bar.set_postfix(loss=f"{history[-1]:.4f}", refresh=False)
         if log and (step % max(1, steps // 10) == 0 or step == steps - 1):
-            log(f"step {step:5d}  loss {loss.item():.4f}  lr {sched.get_last_lr()[0]:.2e}")
+            line = f"step {step:5d}  loss {history[-1]:.4f}  lr {sched.get_last_lr()[0]:.2e}"
+            # print() under a live bar would leave a torn bar line behind it in the terminal
+            (tqdm.write if log is print and not bar.disable else log)(line)
+    bar.close()
     # Held-out JEPA loss of the final EMA encoder as its own target, vs the same at initialisation.
     after = held_loss(model, target)
     out = Path(out)
