@@ -53,7 +53,10 @@ def test_the_cli_writes_json_markdown_and_plot_and_refuses_mixed_suites(tmp_path
     assert "not valid JSON" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["curve", "--point", "many=glob", "--out", str(out)])
-    assert "expected X=GLOB with a number X" in capsys.readouterr().err
+    assert "expected [MODEL:]X=GLOB with a number X" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["curve", "--point", f":1={tmp_path / 'a'}", "--out", str(out)])  # an empty model name
+    assert "expected [MODEL:]X=GLOB" in capsys.readouterr().err
 
 
 def test_a_point_can_be_one_model_of_a_compare_output(tmp_path):
@@ -81,3 +84,28 @@ def test_a_point_can_be_one_model_of_a_compare_output(tmp_path):
     (tmp_path / "cmp" / "compare.json").write_text(json.dumps({"suite": "mw-quick", "setting": "clean", "tasks": []}))
     with pytest.raises(CompareError, match="not an `eval compare` output"):
         curve([(10.0, f"{tmp_path / 'cmp'}#ours")])
+
+
+def test_named_models_are_series_on_one_curve(tmp_path, capsys):
+    for name, ks in (("fd", (2, 8)), ("fw", (1, 5))):
+        for x, k in zip((2000, 8000), ks):
+            _results(tmp_path / f"{name}{x}_0", {"push": [True] * k + [False] * (10 - k)})
+    out = tmp_path / "curve"
+    argv = ["curve", "--out", str(out), "--target", "0.9"]
+    for name in ("fw", "fd"):  # series keep the order first named; points sort by budget within one
+        argv += ["--point", f"{name}:8000={tmp_path / f'{name}8000_0'}", "--point", f"{name}:2000={tmp_path / f'{name}2000_0'}"]
+    assert main(argv) == 0
+    c = json.loads((out / "curve.json").read_text())
+    assert c["models"] == ["fw", "fd"]
+    assert [(p["model"], p["x"], p["pooled"]["successes"]) for p in c["points"]] == [
+        ("fw", 2000.0, 1), ("fw", 8000.0, 5), ("fd", 2000.0, 2), ("fd", 8000.0, 8)]
+    text = (out / "curve.md").read_text()
+    assert "| fd | 8000 | 1 | 0.800 |" in text
+    assert "Target 0.90 (fw): not reached" in text and "Target 0.90 (fd): not excluded" in text  # 8/10: upper end ~0.94
+    assert (out / "curve.png").stat().st_size > 1000
+    with pytest.raises(CompareError, match="share one budget"):
+        curve([("fd", 1.0, str(tmp_path / "fd2000_0")), ("fd", 1.0, str(tmp_path / "fd8000_0"))])
+    # the same budget for two models is two points, not a clash
+    assert len(curve([("fd", 1.0, str(tmp_path / "fd2000_0")), ("fw", 1.0, str(tmp_path / "fw2000_0"))])["points"]) == 2
+    with pytest.raises(CompareError, match="of every --point"):
+        curve([("fd", 1.0, str(tmp_path / "fd2000_0")), ("", 2.0, str(tmp_path / "fw2000_0"))])

@@ -2,6 +2,8 @@
 
     futureduet eval curve --point 600='runs/s600_*/eval' --point 2000='runs/s2000_*/eval' \
         --x-label "training steps" --target 0.9 --out CURVE
+    futureduet eval curve --point futureduet:2000='fd2k_*/eval' --point fastwam:2000='fw2k_*/eval' \
+        --point futureduet:8000='fd8k_*/eval' --point fastwam:8000='fw8k_*/eval' --out CURVE
 
 Each `--point X=GLOB` is one budget X (a number) and the `eval sim` output directories (one per
 training seed) of the models trained with it. Every evaluation must cover the same suite, setting
@@ -14,8 +16,13 @@ A point can also be one model of a committed `eval compare` output, `X=COMPARE.j
 pooled row is the same as `eval curve` computes from the runs, so a curve can reuse a published
 result whose run directories are gone (per-seed, per-task rates are then the ones compare kept).
 
+Several models on one curve: name each point's model, `--point MODEL:X=GLOB` (e.g.
+`futureduet:2000=... --point fastwam:2000=...`); each model is one series, in the order first
+named. The difference of two models at one budget, episode against episode, is `eval compare`.
+
 Writes CURVE/curve.json, CURVE/curve.md and CURVE/curve.png (mean success with Wilson whiskers,
-each training seed as a dot, thin lines per task, the target as a dashed line).
+each training seed as a dot, the target as a dashed line; with one model also a thin line per
+task, with several one coloured line per model).
 """
 
 from __future__ import annotations
@@ -26,27 +33,42 @@ from pathlib import Path
 from futureduet.eval.compare import CompareError, compared_model, load_results, pool_runs, run_command
 
 
-def curve(points: list[tuple[float, str]], x_label: str = "budget", target: float | None = None) -> dict:
+def curve(points: list[tuple[float, str]] | list[tuple[str, float, str]], x_label: str = "budget",
+          target: float | None = None) -> dict:
+    """Points are (X, GLOB) or (MODEL, X, GLOB); MODEL "" is the one unnamed series."""
     if not points:
         raise CompareError("give at least one --point X=GLOB")
-    if len({x for x, _ in points}) != len(points):
-        raise CompareError("two --point arguments share one budget; put both globs' runs under one point")
-    loaded, pooled = {}, {}  # budget -> eval sim runs; budget -> a row already pooled by `eval compare`
-    for x, pattern in points:
+    points = [p if len(p) == 3 else ("", *p) for p in points]
+    if len({(m, x) for m, x, _ in points}) != len(points):
+        raise CompareError("two --point arguments share one budget (of one model); put both globs' runs under one point")
+    models = list(dict.fromkeys(m for m, _, _ in points))
+    if "" in models and len(models) > 1:
+        raise CompareError("name the model of every --point (MODEL:X=GLOB) or of none")
+    loaded, pooled = {}, {}  # (model, budget) -> eval sim runs / a row already pooled by `eval compare`
+    for m, x, pattern in points:
         if "#" in pattern:
             kind, row, _, _ = compared_model(pattern)
-            pooled[x] = (kind, row)
+            pooled[m, x] = (kind, row)
         else:
-            loaded[x] = load_results(pattern)
+            loaded[m, x] = load_results(pattern)
     kinds = {(r["suite"], r["setting"], tuple(sorted(r["tasks"]))) for runs in loaded.values() for _, r in runs}
     kinds |= {kind for kind, _ in pooled.values()}
     if len(kinds) != 1:
         raise CompareError("the evaluations ran different suites, settings or tasks; a curve needs one of each")
     suite, setting, tasks = next(iter(kinds))
-    by_x = {x: pool_runs(runs, tasks) for x, runs in loaded.items()} | {x: row for x, (_, row) in pooled.items()}
-    rows = [{"x": x, **by_x[x]} for x in sorted(by_x)]
+    by_key = {k: pool_runs(runs, tasks) for k, runs in loaded.items()} | {k: row for k, (_, row) in pooled.items()}
+    rows = [{**({"model": m} if m else {}), "x": x, **by_key[m, x]}
+            for m, x in sorted(by_key, key=lambda k: (models.index(k[0]), k[1]))]
     return {"suite": suite, "setting": setting, "tasks": list(tasks), "x_label": x_label, "target": target,
-            "points": rows}
+            **({"models": models} if models != [""] else {}), "points": rows}
+
+
+def _series(c: dict) -> dict[str, list[dict]]:
+    """Model name ("" when unnamed) -> its points in budget order."""
+    out: dict[str, list[dict]] = {}
+    for p in c["points"]:
+        out.setdefault(p.get("model", ""), []).append(p)
+    return out
 
 
 def _x(x: float) -> str:
@@ -54,26 +76,30 @@ def _x(x: float) -> str:
 
 
 def markdown(c: dict) -> str:
+    named = "models" in c
     lines = [f"### {c['suite']} / {c['setting']}: success against {c['x_label']}", "",
              ("Pooled success over all training seeds' episodes [95% Wilson interval] successes/episodes; "
               "mean ± sd over training seeds; per task the pooled rate."), "",
-             f"| {c['x_label']} | seeds | mean ± sd | pooled [95% CI] (episodes) | "
+             ("| model " if named else "") + f"| {c['x_label']} | seeds | mean ± sd | pooled [95% CI] (episodes) | "
              + " | ".join(c["tasks"]) + " |",
-             "|---:|---:|---:|---:|" + "---:|" * len(c["tasks"])]
+             ("|---" if named else "") + "|---:|---:|---:|---:|" + "---:|" * len(c["tasks"])]
     for p in c["points"]:
         sd = "" if p["seed_sd"] is None else f" ± {p['seed_sd']:.2f}"
         q = p["pooled"]
-        lines.append(f"| {_x(p['x'])} | {len(p['runs'])} | {p['mean_success']:.3f}{sd} | "
+        lines.append((f"| {p['model']} " if named else "") + f"| {_x(p['x'])} | {len(p['runs'])} | "
+                     f"{p['mean_success']:.3f}{sd} | "
                      f"[{q['ci95'][0]:.2f}, {q['ci95'][1]:.2f}] {q['successes']}/{q['episodes']} | "
                      + " | ".join(f"{p['tasks'][t]['successes']}/{p['tasks'][t]['episodes']}" for t in c["tasks"])
                      + " |")
     if c["target"] is not None:
-        best = max(c["points"], key=lambda p: p["mean_success"])
-        hi = best["pooled"]["ci95"][1]
-        verdict = ("reached" if best["pooled"]["ci95"][0] >= c["target"] else
-                   "not excluded" if hi >= c["target"] else "not reached: the best point's interval ends below it")
-        lines += ["", (f"Target {c['target']:.2f}: {verdict} (best point {_x(best['x'])}: "
-                       f"{best['mean_success']:.3f}, upper end {hi:.2f}).")]
+        lines.append("")
+        for m, pts in _series(c).items():
+            best = max(pts, key=lambda p: p["mean_success"])
+            hi = best["pooled"]["ci95"][1]
+            verdict = ("reached" if best["pooled"]["ci95"][0] >= c["target"] else
+                       "not excluded" if hi >= c["target"] else "not reached: the best point's interval ends below it")
+            lines.append(f"Target {c['target']:.2f}{f' ({m})' if m else ''}: {verdict} (best point {_x(best['x'])}: "
+                         f"{best['mean_success']:.3f}, upper end {hi:.2f}).")
     return "\n".join(lines) + "\n"
 
 
@@ -83,16 +109,26 @@ def plot(c: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    xs = [p["x"] for p in c["points"]]
+    series = _series(c)
     fig, ax = plt.subplots(figsize=(8.0, 4.0))
-    for t in c["tasks"]:
-        ax.plot(xs, [p["tasks"][t]["success"] for p in c["points"]], lw=0.8, alpha=0.6, marker=".", label=t)
-    means = [p["mean_success"] for p in c["points"]]
-    lo = [max(0.0, m - p["pooled"]["ci95"][0]) for m, p in zip(means, c["points"])]
-    hi = [max(0.0, p["pooled"]["ci95"][1] - m) for m, p in zip(means, c["points"])]
-    ax.errorbar(xs, means, yerr=[lo, hi], color="black", lw=2, capsize=4, marker="o", label="mean (95% Wilson)")
-    for p in c["points"]:
-        ax.scatter([p["x"]] * len(p["seed_means"]), p["seed_means"], color="black", s=12, alpha=0.5, zorder=3)
+    if len(series) == 1:  # one model: its tasks as thin lines beneath the mean
+        pts = next(iter(series.values()))
+        for t in c["tasks"]:
+            ax.plot([p["x"] for p in pts], [p["tasks"][t]["success"] for p in pts], lw=0.8, alpha=0.6, marker=".",
+                    label=t)
+    # Models side by side: a small x offset keeps whiskers and seed dots at one budget apart.
+    span = max(p["x"] for p in c["points"]) - min(p["x"] for p in c["points"]) or 1.0
+    for i, (m, pts) in enumerate(series.items()):
+        color = "black" if len(series) == 1 else f"C{i}"
+        dx = (i - (len(series) - 1) / 2) * 0.012 * span
+        xs = [p["x"] + dx for p in pts]
+        means = [p["mean_success"] for p in pts]
+        lo = [max(0.0, v - p["pooled"]["ci95"][0]) for v, p in zip(means, pts)]
+        hi = [max(0.0, p["pooled"]["ci95"][1] - v) for v, p in zip(means, pts)]
+        ax.errorbar(xs, means, yerr=[lo, hi], color=color, lw=2, capsize=4, marker="o",
+                    label=f"{m + ': ' if m else ''}mean (95% Wilson)")
+        for x, p in zip(xs, pts):
+            ax.scatter([x] * len(p["seed_means"]), p["seed_means"], color=color, s=12, alpha=0.5, zorder=3)
     if c["target"] is not None:
         ax.axhline(c["target"], color="tab:red", ls="--", lw=1, label=f"target {c['target']:.2f}")
     ax.set_xlabel(c["x_label"])
@@ -105,22 +141,25 @@ def plot(c: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def _point_arg(s: str) -> tuple[float, str]:
-    x, sep, pattern = s.partition("=")
+def _point_arg(s: str) -> tuple[str, float, str]:
+    head, sep, pattern = s.partition("=")
+    model, _, x = head.rpartition(":")
     try:
         value = float(x)
     except ValueError:
         value = None
-    if not sep or not pattern or value is None:
-        raise argparse.ArgumentTypeError(f"--point {s!r}: expected X=GLOB with a number X (e.g. 2000='runs/s2000_*/eval')")
-    return value, pattern
+    if not sep or not pattern or value is None or (":" in head and not model):
+        raise argparse.ArgumentTypeError(f"--point {s!r}: expected [MODEL:]X=GLOB with a number X "
+                                         f"(e.g. 2000='runs/s2000_*/eval' or futureduet:2000='runs/fd2000_*/eval')")
+    return model, value, pattern
 
 
 def add_parser(sub) -> None:
     s = sub.add_parser("curve", help="success against a budget (steps, minutes, demos) from eval sim results")
-    s.add_argument("--point", action="append", type=_point_arg, required=True, metavar="X=GLOB",
+    s.add_argument("--point", action="append", type=_point_arg, required=True, metavar="[MODEL:]X=GLOB",
                    help="a budget and the eval sim output directories of its models (one per training seed), "
-                   "or X=COMPARE.json#MODEL for one model of an `eval compare` output; repeat")
+                   "or X=COMPARE.json#MODEL for one model of an `eval compare` output; repeat. With MODEL: "
+                   "one series per model on the same axes")
     s.add_argument("--x-label", default="budget", help="what X is, for the table and the plot")
     s.add_argument("--target", type=float, default=None, help="a success target to draw and check against")
     s.add_argument("--out", required=True, help="output directory (curve.json, curve.md, curve.png)")
