@@ -93,7 +93,7 @@ def test_tiny_study_runs_end_to_end_and_resumes(quick_demos, tmp_path, capsys):
 
 def test_bad_study_input_is_named(tmp_path, capsys):
     assert cli(["study", "run", "wrst", "--out", str(tmp_path), "--dry-run"]) == 2
-    assert "studies: ['factorial', 'wrist']" in capsys.readouterr().err
+    assert "studies: ['baseline', 'factorial', 'wrist']" in capsys.readouterr().err
     assert cli(["study", "run", "wrist", "--arms", "nope", "--out", str(tmp_path), "--dry-run"]) == 2
     assert "has no arm 'nope'" in capsys.readouterr().err
 
@@ -516,3 +516,64 @@ def test_study_report_merges_another_studys_arm_with_the_same_switches(tmp_path,
     (tmp_path / "f" / "study.json").write_text(json.dumps(fact))
     assert cli(["study", "report", str(tmp_path / "f"), str(tmp_path / "w"), "--merge"]) == 2
     assert "arm 'separate-rgb' is another model there" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("preset", ["tiny", "tiny-bimanual"])
+def test_the_baseline_study_trains_the_two_presets_of_the_headline_comparison(preset):
+    from futureduet.configs import get_config
+
+    spec = STUDIES["baseline"]
+    baseline = preset.replace("tiny", "fastwam-tiny")
+    for arm, want in (("fastwam", baseline), ("futureduet", preset)):
+        got = spec.arm(arm).config(preset)
+        assert dataclasses.replace(got, name="") == dataclasses.replace(get_config(want), name="")
+    assert spec.orderings == (("fastwam", "futureduet"),)
+
+
+def test_study_report_as_study_reads_a_factorial_as_the_baseline_study(tmp_path, capsys):
+    rows = [(arm, s, {"drawer-close": d, "push": 0.0})
+            for arm, ds in (("unified-rgb", (0.5, 0.25)), ("separate-mask+skeleton", (0.75, 1.0)), ("separate-rgb", (1.0, 1.0)))
+            for s, d in zip((0, 1), ds)]
+    _write_studies(tmp_path, f=_study_json(tmp_path, "factorial", rows))
+    save = tmp_path / "b"
+    assert cli(["study", "report", str(tmp_path / "f"), "--as-study", "baseline", "--save", str(save)]) == 0
+    out = capsys.readouterr().out
+    merged = json.loads((save / "study.json").read_text())
+    assert merged["plan"]["study"] == "baseline" and merged["plan"]["description"] == STUDIES["baseline"].description
+    assert [(r["arm"], r["seed"]) for r in merged["runs"]] == [("fastwam", 0), ("fastwam", 1), ("futureduet", 0),
+                                                             ("futureduet", 1)]
+    assert merged["plan"]["dropped_arms"] == ["factorial:separate-rgb"]
+    (o,) = merged["orderings"]
+    assert (o["lower"], o["higher"]) == ("fastwam", "futureduet") and o["diff"] == pytest.approx(0.25)  # drawer-close 7/8 - 3/8, over 2 tasks
+    assert "`fastwam` < `futureduet`" in out and (save / "study.png").stat().st_size > 1000
+    # a file with no arm of the target study, and an unknown study, are refused by name
+    _write_studies(tmp_path, w=_study_json(tmp_path, "wrist", [("main-only", 0, {"drawer-close": 0.5, "push": 0.0})]))
+    assert cli(["study", "report", str(tmp_path / "w"), "--as-study", "baseline"]) == 2
+    assert "none of its arms (wrist:main-only)" in capsys.readouterr().err
+    assert cli(["study", "report", str(tmp_path / "f"), "--as-study", "nope"]) == 2
+    assert "unknown study 'nope'" in capsys.readouterr().err
+
+
+def test_model_overrides_reach_every_arm_and_keep_studies_apart(tmp_path, capsys):
+    from futureduet.studies import report
+
+    over = ("--model.video.position-features",)
+    s = Study(StudyConfig(study="baseline", out=str(tmp_path / "a"), model_overrides=over, dry_run=True))
+    assert all(s.arm_config(a).video.position_features for a in s.arms)
+    plain = Study(StudyConfig(study="baseline", out=str(tmp_path / "b"), dry_run=True))
+    assert not any(plain.arm_config(a).video.position_features for a in plain.arms)
+    assert s.plan()["model_overrides"] == list(over) and "model_overrides" not in plain.plan()
+    # the same cached targets (position features are not a target field), not the same model
+    assert s.cache_dir(s.arms[0]).name == plain.cache_dir(plain.arms[0]).name
+    assert s.conditions(s.arms[0]) != plain.conditions(plain.arms[0])
+    with pytest.raises(ValueError, match="is what the study's arms vary"):
+        Study(StudyConfig(study="baseline", out=str(tmp_path / "c"), model_overrides=("--model.wrist.pathway", "unified")))
+    # runs with and without the override are never merged into one table
+    a = _study_json(tmp_path, "baseline", [("fastwam", 0, {"drawer-close": 0.5, "push": 0.0})])
+    b = json.loads(json.dumps(a))
+    b["plan"]["model_overrides"] = list(over)
+    with pytest.raises(ValueError, match="'model_overrides' differs"):
+        report.merge([(a, "a"), (b, "b")])
+    # and the CLI takes the words after the study's own options
+    assert cli(["study", "run", "baseline", "--out", str(tmp_path / "d"), "--dry-run", *over]) == 0
+    assert '"model_overrides"' in capsys.readouterr().out

@@ -1,7 +1,8 @@
 """`futureduet study list|run|report ...`: the paper's controlled studies at embedded scale.
 
     futureduet study list
-    futureduet study run STUDY --out DIR [--seeds 0,1,2] [--parallel 2] [--budget-hours H] [--dry-run] ...
+    futureduet study run STUDY --out DIR [--seeds 0,1,2] [--parallel 2] [--budget-hours H] [--dry-run]
+                         [--model.<field> VALUE ...] ...   (applied to the preset under every arm)
     futureduet study report DIR/study.json [more study.json ...] [--out FILE.md]
 """
 
@@ -20,7 +21,7 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command")
     sub.add_parser("list", help="the studies and their arms")
     r = sub.add_parser("run", help="run a study (resumes)")
-    r.add_argument("study", help="wrist | factorial")
+    r.add_argument("study", help="wrist | factorial | baseline")
     r.add_argument("--out", required=True)
     r.add_argument("--suite", default="mw-quick")
     r.add_argument("--setting", default="randomized")
@@ -56,13 +57,17 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("--merge", action="store_true",
                      help="one table from several study.json files of the same study and setup (other arms, "
                           "seeds or directories); refuses files whose setup or shared runs disagree")
+    rep.add_argument("--as-study", default=None, metavar="STUDY",
+                     help="read every file as runs of STUDY: arms with the same switches are renamed to its arms, "
+                          "the others left out (e.g. `--as-study baseline` on a factorial study.json)")
     rep.add_argument("--save", default=None, metavar="DIR",
                      help="with --merge (or one path): write DIR/study.json, study.md and study.png (and effects.png), so "
                           "`study report DIR` regenerates the table")
     return p
 
 
-def _report(paths: list[str], out: str | None, merge: bool = False, save: str | None = None) -> int:
+def _report(paths: list[str], out: str | None, merge: bool = False, save: str | None = None,
+            as_study: str | None = None) -> int:
     from pathlib import Path
 
     from futureduet.studies import report
@@ -76,8 +81,11 @@ def _report(paths: list[str], out: str | None, merge: bool = False, save: str | 
             raise FileNotFoundError(f"{p}: no study.json there")
         loaded.append((read_json_object(f), str(f)))
     # One merge serves both: the merged table, and the saved study (a merge of one path recomputes its summary).
-    merged = report.merge(loaded) if merge or save else None
-    parts = [report.regenerate(merged, where="merged")] if merge else [report.regenerate(r, where=w) for r, w in loaded]
+    if as_study and not merge and len(paths) > 1:
+        merge = True  # several files read as one study are one table
+    merged = report.merge(loaded, study=as_study) if merge or save or as_study else None
+    parts = ([report.regenerate(merged, where="merged")] if merge or as_study
+             else [report.regenerate(r, where=w) for r, w in loaded])
     if save:
         root = Path(save)
         root.mkdir(parents=True, exist_ok=True)
@@ -95,8 +103,19 @@ def _report(paths: list[str], out: str | None, merge: bool = False, save: str | 
 
 
 def main(argv: list[str]) -> int:
+    from futureduet.configs import ConfigError
+    from futureduet.configs.overrides import split_model_words
+
     p = _parser()
+    try:  # `study run ... --model.<field> VALUE`: the common model grammar, applied under every arm
+        model_words, argv = split_model_words(list(argv), "futureduet study run")
+    except ConfigError as e:
+        print(f"futureduet study: error: {e}", file=sys.stderr)
+        return 2
     a = p.parse_args(argv)
+    if model_words and a.command != "run":
+        print(f"futureduet study {a.command}: --model.<field> overrides belong to `study run`", file=sys.stderr)
+        return 2
     from futureduet.studies.specs import STUDIES
 
     if a.command == "list":
@@ -107,7 +126,7 @@ def main(argv: list[str]) -> int:
         return 0
     if a.command == "report":
         try:
-            return _report(a.paths, a.out, merge=a.merge, save=a.save)
+            return _report(a.paths, a.out, merge=a.merge, save=a.save, as_study=a.as_study)
         except (FileNotFoundError, ValueError, KeyError) as e:
             print(f"futureduet study report: error: {e}", file=sys.stderr)
             return 2
@@ -128,6 +147,7 @@ def main(argv: list[str]) -> int:
                           threads=a.threads, parallel=a.parallel,
                           budget_hours=a.budget_hours, progress_every=a.progress_every,
                           readout_queries=a.readout_queries, progress=not a.no_progress,
+                          model_overrides=tuple(model_words),
                           dry_run=a.dry_run)
         result = run_study(cfg)
     except (UnknownNameError, ValueError, FileNotFoundError, RuntimeError) as e:

@@ -190,7 +190,8 @@ def _fmt(s: dict) -> str:
 def markdown(result: dict) -> str:
     plan, summ = result["plan"], result["summary"]
     tasks = plan["tasks"]
-    setup = (f"Preset `{plan['preset']}`, {plan['train_steps']} training steps, training seeds {plan['seeds']}, "
+    extra = f" with `{' '.join(plan['model_overrides'])}`" if plan.get("model_overrides") else ""
+    setup = (f"Preset `{plan['preset']}`{extra}, {plan['train_steps']} training steps, training seeds {plan['seeds']}, "
              f"{plan['eval_episodes_per_task']} evaluation episodes per task on seeds {plan['eval_seeds'][0]}-"
              f"{plan['eval_seeds'][1]} (the same for every arm). Success rate in % (mean ± sd over seeds).")
     lines = [f"# Study `{plan['study']}` on `{plan['suite']}` ({plan['setting']})", "", plan["description"], "",
@@ -265,7 +266,7 @@ def regenerate(result: dict, where: str = "study.json") -> str:
 
 
 # Plan fields that decide what a run's numbers mean: study.json files merge only where they agree.
-_MUST_AGREE = ("suite", "setting", "tasks", "preset", "train_steps", "batch_size",
+_MUST_AGREE = ("suite", "setting", "tasks", "preset", "model_overrides", "train_steps", "batch_size",
                "eval_episodes_per_task", "eval_seeds")
 
 
@@ -290,7 +291,8 @@ def _into_study(result: dict, study: str) -> tuple[dict, list[str], list[str]]:
         arms.append({**a, "name": mine.name, "description": mine.description})
         renamed.append(f"{theirs}:{a['name']} = {mine.name}")
     runs = [{**r, "arm": names[r["arm"]]} for r in result["runs"] if r["arm"] in names]
-    return {**result, "plan": {**result["plan"], "study": study, "arms": arms}, "runs": runs}, renamed, dropped
+    plan = {**result["plan"], "study": study, "description": spec.description, "arms": arms}
+    return {**result, "plan": plan, "runs": runs}, renamed, dropped
 
 
 # Per-invocation fields (speed switches, the cost model, the budget): dropped from a merged plan.
@@ -298,7 +300,7 @@ _PER_RUN = ("compile_eval", "eval_batch", "parallel", "estimate_hours", "cost_mo
             "earlier_runs")
 
 
-def merge(results: list[tuple[dict, str]]) -> dict:
+def merge(results: list[tuple[dict, str]], study: str | None = None) -> dict:
     """One study.json from several runs of the same study (other arms or seeds, other directories).
 
     Refuses files whose setup differs (any of `_MUST_AGREE`), an arm whose model differs between
@@ -306,24 +308,30 @@ def merge(results: list[tuple[dict, str]]) -> dict:
     that two files report with different numbers; the same (arm, seed) reported twice identically
     (a resumed job) is kept once, with the fields only the later report has (e.g. `train_s`). A
     file of another study contributes the arms whose switches equal one of the first file's study
-    (renamed to it); its other arms are left out, and both are listed."""
+    (renamed to it); its other arms are left out, and both are listed. `study` names the study to
+    merge into instead of the first file's (e.g. `baseline` from a factorial's two end arms)."""
     from futureduet.studies.specs import get_study
 
     if not results:
         raise ValueError("nothing to merge")
     for result, where in results:
         _require_study(result, where)
-    first, first_where = results[0]
-    base = first["plan"]
+    target = study or results[0][0]["plan"]["study"]
+    get_study(target)  # an unknown name fails here, with the list of studies
     renamed, dropped = [], []
     converted = []
     for result, where in results:
-        if result["plan"]["study"] != base["study"]:
-            result, r_, d_ = _into_study(result, base["study"])
+        if result["plan"]["study"] != target:
+            result, r_, d_ = _into_study(result, target)
+            if not result["plan"]["arms"]:
+                raise ValueError(f"{where}: none of its arms ({', '.join(d_)}) has the switches of an arm of "
+                                 f"study '{target}'")
             renamed += r_
             dropped += d_
         converted.append((result, where))
     results = converted
+    first, first_where = results[0]
+    base = first["plan"]
     arms: dict[str, dict] = {}
     runs: dict[tuple[str, int], tuple[dict, str]] = {}
     for result, where in results:
@@ -404,7 +412,9 @@ def write_report(result: dict, root: Path) -> None:
         ax.legend(fontsize=7, loc="upper right")
     ax.set_xticks(range(len(arms)), arms, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("success (%), 95% interval")
-    ax.set_ylim(0, 100)
+    # Headroom above 100 for the legend, so it never hides a paper tick (they reach 94).
+    ax.set_ylim(0, 118 if paper else 100)
+    ax.set_yticks(range(0, 101, 20))
     plan = result["plan"]
     ax.set_title(f"{plan['study']} study on {plan['suite']} ({plan.get('setting', '')})", fontsize=10)
     fig.tight_layout()

@@ -72,9 +72,35 @@ class StudyConfig:
     parallel: int = 2  # jobs (arm, seed) at once, one process each
     budget_hours: float | None = None  # fit arms x seeds x evaluation episodes into this wall time
     readout_queries: int = 0  # > 0: run `diagnose readout` on every arm's first-seed checkpoint
+    # `--model.<field> VALUE` words applied to the preset under every arm (not the study's switches)
+    model_overrides: tuple[str, ...] = ()
     progress: bool = True
     progress_every: float = 60.0  # seconds between progress lines
     dry_run: bool = False
+
+
+# What the studies' arms vary: an override of these would make every arm the same model.
+SWITCH_FIELDS = ("--model.wrist.pathway", "--model.wrist.target", "--model.wrist.encoder", "--model.main-targets",
+                 "--model.main_targets")
+
+
+def _with_overrides(preset: str, words: tuple[str, ...]):
+    """The preset with `--model.<field> VALUE` words applied (ValueError on a study switch or a bad word)."""
+    from futureduet.configs import ConfigError, get_config
+    from futureduet.configs.overrides import apply_overrides
+
+    for w in words:
+        if w.split("=", 1)[0] in SWITCH_FIELDS:
+            raise ValueError(f"{w.split('=', 1)[0]} is what the study's arms vary (`futureduet study list`); "
+                             "choose arms with --arms instead")
+    if not words:
+        return get_config(preset)
+    try:
+        return apply_overrides(get_config(preset), list(words), prog="futureduet study run")
+    except ConfigError as e:
+        raise ValueError(f"--model overrides {' '.join(words)!r}: {e}") from None
+    except SystemExit:  # tyro has printed what is wrong (an unknown field, a bad value) and exits
+        raise ValueError(f"--model overrides {' '.join(words)!r} are not valid (the message above)") from None
 
 
 def needs_teacher(cfg) -> bool:
@@ -102,6 +128,7 @@ class Study:
         self.suite, tasks = resolve_run(cfg.suite, cfg.setting, list(cfg.tasks), cfg.episodes)
         self.tasks = [t.name for t in tasks]
         self.preset = preset_for_suite(self.suite)
+        self.base = _with_overrides(self.preset, cfg.model_overrides)
         self.arms: list[Arm] = [self.spec.arm(a) for a in cfg.arms] if cfg.arms else list(self.spec.arms)
         if not cfg.seeds:
             raise ValueError("give at least one training seed")
@@ -112,7 +139,7 @@ class Study:
         if cfg.data:
             self._check_data()
         self.teacher = Path(cfg.teacher) if cfg.teacher else self.root / "teacher"
-        self.need_teacher = any(needs_teacher(a.config(self.preset)) for a in self.arms)
+        self.need_teacher = any(needs_teacher(a.config(self.base)) for a in self.arms)
         self.cut: list[str] = []
         self.estimate_h: float | None = None
         if cfg.budget_hours is not None:
@@ -139,7 +166,7 @@ class Study:
     def arm_config(self, arm: Arm):
         from futureduet.configs.overrides import with_teacher
 
-        cfg = arm.config(self.preset)
+        cfg = arm.config(self.base)
         return with_teacher(cfg, str(self.teacher.resolve())) if needs_teacher(cfg) else cfg
 
     def cache_dir(self, arm: Arm) -> Path:
@@ -180,7 +207,7 @@ class Study:
         w, cut, est = budget.fit(self.work(), self.costs(), self.cfg.budget_hours)
         self.cfg = dataclasses.replace(self.cfg, seeds=w.seeds, eval_episodes=w.eval_episodes)
         self.arms = [a for a in self.arms if a.name in w.arms]
-        self.need_teacher = any(needs_teacher(a.config(self.preset)) for a in self.arms)
+        self.need_teacher = any(needs_teacher(a.config(self.base)) for a in self.arms)
         self.cut, self.estimate_h = cut, est
 
     def plan(self) -> dict:
@@ -197,6 +224,8 @@ class Study:
             "estimate_hours": round(budget.estimate_hours(self.work(), self.costs()), 2),
             "cost_model": budget.describe(self.costs()),
         }
+        if c.model_overrides:  # absent otherwise, so plans from before the option still merge with new ones
+            plan["model_overrides"] = list(c.model_overrides)
         if c.budget_hours is not None:
             plan["budget"] = {"hours": c.budget_hours, "estimate_hours": round(self.estimate_h, 2),
                               "cut": self.cut or ["nothing"]}
@@ -249,7 +278,6 @@ class Study:
 
     def shared(self) -> None:
         from futureduet import pipeline as pl
-        from futureduet.configs import get_config
         from futureduet.sim.demos import DemoConfig
 
         c = self.cfg
@@ -257,13 +285,13 @@ class Study:
             pl.demos(DemoConfig(suite=c.suite, setting=c.setting, episodes=c.episodes, tasks=tuple(self.tasks),
                                 out=str(self.data), workers=c.workers, progress=self._bars()))
         elif not (self.data / "meta" / "norm_stats.json").is_file():  # a dataset from before writers made them
-            pl.stats(pl.StatsConfig(data=str(self.data), model=get_config(self.preset)))
+            pl.stats(pl.StatsConfig(data=str(self.data), model=self.base))
         if self.need_teacher:
             if c.teacher is not None:
                 if not (self.teacher / "model.safetensors").is_file():
                     raise FileNotFoundError(f"--teacher {c.teacher}: no model.safetensors there")
             else:
-                pl.teacher(pl.TeacherConfig(model=get_config(self.preset), data=(str(self.data),),
+                pl.teacher(pl.TeacherConfig(model=self.base, data=(str(self.data),),
                                             out=str(self.teacher), steps=c.teacher_steps, progress=self._bars()))
 
     def run_arm(self, arm: Arm, seed: int) -> dict:

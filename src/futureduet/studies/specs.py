@@ -23,10 +23,13 @@ class Arm:
         """What makes the model: two arms (of any study) with equal switches train the same model."""
         return (self.pathway, self.wrist_target, tuple(self.main_targets), self.wrist_encoder)
 
-    def config(self, preset: str):
-        return variant(get_config(preset), pathway=self.pathway, wrist_target=self.wrist_target,
+    def config(self, preset):
+        """The arm's model: its switches on `preset` (a preset name, or a config such as a preset
+        with `study run --model.<field>` overrides)."""
+        base = get_config(preset) if isinstance(preset, str) else preset
+        return variant(base, pathway=self.pathway, wrist_target=self.wrist_target,
                        main_targets=self.main_targets, wrist_encoder=self.wrist_encoder,
-                       name=f"{preset}-{self.name}")
+                       name=f"{base.name}-{self.name}")
 
 
 @dataclass(frozen=True)
@@ -127,7 +130,26 @@ FACTORIAL = StudySpec(
     paper_source="Tab. 3",
 )
 
-STUDIES = {s.name: s for s in (WRIST, FACTORIAL)}
+# The paper's headline comparison (its RoboTwin50 summary table, randomized column: Fast-WAM 91.8,
+# FutureDuet 94.1; clean 91.9 and 94.2): the full model against the Fast-WAM-style baseline, i.e.
+# the `fastwam-tiny*` presets (the `unified` + future-RGB + RGB-only variant of `tiny*`, the
+# factorial's `unified-rgb`) against `tiny*` (its `separate-mask+skeleton`). Runs of those two
+# factorial arms merge into this study (`study report`), and back.
+BASELINE = StudySpec(
+    "baseline",
+    "FutureDuet (separate latent wrist pathway, RGB + mask + skeleton main targets) against the Fast-WAM-style "
+    "baseline (wrists tiled into the VideoDiT image, future RGB only)",
+    (
+        Arm("fastwam", "the Fast-WAM-style baseline: fastwam-tiny*, wrist views tiled into the VideoDiT image, "
+            "future RGB on all tiles", "unified", "rgb", RGB, paper=91.8),
+        Arm("futureduet", "FutureDuet: tiny*, separate wrist pathway with future teacher latents, main targets "
+            "RGB + masks + skeletons", "separate", "latent", ("rgb", "mask", "skeleton"), paper=94.1),
+    ),
+    orderings=(("fastwam", "futureduet"),),
+    paper_source="summary table, randomized",
+)
+
+STUDIES = {s.name: s for s in (WRIST, FACTORIAL, BASELINE)}
 
 
 def get_study(name: str) -> StudySpec:
