@@ -269,10 +269,10 @@ def _text_fingerprint(out: Path) -> str | None:
         return None
 
 
-def _build_shards(args, on_shard=None) -> list[str]:
-    cfg, data, out, plans, kw, skip_bad, cfp, threads, queue = args
-    if queue is not None:  # a worker process reports each finished shard to the parent's progress bar
-        on_shard = queue.put
+def _build_shards(args) -> list[str]:
+    # on_shard(name) after each shard, built or already current: the progress bar's update in this
+    # process, a manager queue's put from a worker process, or None.
+    cfg, data, out, plans, kw, skip_bad, cfp, threads, on_shard = args
     if threads:
         torch.set_num_threads(threads)
     ds = LeRobotDataset(data)
@@ -281,22 +281,19 @@ def _build_shards(args, on_shard=None) -> list[str]:
     done = []
     for plan in plans:
         sfp = source_fingerprint(ds, plan)
-        if check_shard(out, plan, config_fingerprint=cfp, source_fingerprint=sfp) is None:
-            if on_shard:
-                on_shard(plan.name)
-            continue
-        tensors, bad = builder.shard(plan, skip_bad)
-        write_shard(out, plan, tensors, {"config_fingerprint": cfp, "config_fields": target_config_fields(cfg),
-                                             "source_fingerprint": sfp, "producers": prods,
-                                             "skipped": [vars(b) for b in bad]})
-        done.append(plan.name)
+        if check_shard(out, plan, config_fingerprint=cfp, source_fingerprint=sfp) is not None:  # missing or stale
+            tensors, bad = builder.shard(plan, skip_bad)
+            write_shard(out, plan, tensors, {"config_fingerprint": cfp, "config_fields": target_config_fields(cfg),
+                                                 "source_fingerprint": sfp, "producers": prods,
+                                                 "skipped": [vars(b) for b in bad]})
+            done.append(plan.name)
+            # Test hooks: an exception, or a SIGKILL of this very process, right after a shard is written.
+            if os.environ.get("FUTUREDUET_CACHE_FAIL_AFTER") == plan.name:
+                raise RuntimeError(f"injected failure after {plan.name}")
+            if os.environ.get("FUTUREDUET_CACHE_KILL_AFTER") == plan.name:
+                os.kill(os.getpid(), signal.SIGKILL)
         if on_shard:
             on_shard(plan.name)
-        # Test hooks: an exception, or a SIGKILL of this very process, right after a shard is written.
-        if os.environ.get("FUTUREDUET_CACHE_FAIL_AFTER") == plan.name:
-            raise RuntimeError(f"injected failure after {plan.name}")
-        if os.environ.get("FUTUREDUET_CACHE_KILL_AFTER") == plan.name:
-            os.kill(os.getpid(), signal.SIGKILL)
     return done
 
 
@@ -334,14 +331,15 @@ def build_cache(cfg, data, out, *, episodes_per_shard: int = 4, workers: int = 1
                dynamic_ncols=True, disable=not progress)
     with bar:
         if workers <= 1:
-            built = _build_shards((cfg, data, out, mine, kw, skip_bad, cfp, threads, None), on_shard=lambda _: bar.update(1))
+            built = _build_shards((cfg, data, out, mine, kw, skip_bad, cfp, threads, lambda _: bar.update(1)))
         else:
             ctx = mp.get_context("spawn")
             with contextlib.ExitStack() as stack:
                 # A manager queue (picklable into spawned workers) carries each finished shard to the bar.
                 queue = stack.enter_context(ctx.Manager()).Queue() if progress else None
                 pool = stack.enter_context(ProcessPoolExecutor(workers, mp_context=ctx))
-                futures = [pool.submit(_build_shards, (cfg, data, out, mine[i::workers], kw, skip_bad, cfp, threads, queue))
+                report = queue.put if queue is not None else None  # a proxy's method pickles into the worker
+                futures = [pool.submit(_build_shards, (cfg, data, out, mine[i::workers], kw, skip_bad, cfp, threads, report))
                            for i in range(workers)]
                 while queue is not None and not all(f.done() for f in futures):
                     with contextlib.suppress(Empty):
