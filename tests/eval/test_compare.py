@@ -143,6 +143,19 @@ def test_over_seeds_is_welchs_t_interval_on_the_seed_means(tmp_path):
     assert d["separated"] and not d["over_seeds"]["separated"]
     assert d["over_seeds"]["ci95"] == pytest.approx(welch_seed_diff([0.9, 0.5], [0.2, 0.3])["ci95"])
     assert "Over training seeds (2 and 2): +0.450" in (tmp_path / "cmp" / "compare.md").read_text()
+    # Planning figures beside the intervals: seeds and episodes at which this difference would separate.
+    from futureduet.eval.power import seeds_to_separate_welch
+
+    assert d["over_seeds"]["seeds_to_separate"] == seeds_to_separate_welch(0.45, 0.4 * 0.5**0.5, 0.1 * 0.5**0.5) > 2
+    assert 0 < d["episodes_to_separate"] < 40  # separated at 20 episodes per model already
+    assert f"about {d['over_seeds']['seeds_to_separate']} training seeds per model" in (tmp_path / "cmp" / "compare.md").read_text()
     assert main(["summary", "--cell", f"one={tmp_path / 'cmp'}", "--out", str(tmp_path / "sum")]) == 0
     md = (tmp_path / "sum" / "summary.md").read_text()
     assert "| +0.450 [" in md and "] no |" in md and "1 cells with >= 2 seeds per model" in md
+    assert f"] no | {d['over_seeds']['seeds_to_separate']} |" in md  # the planning column
+    # A compare.json from before the planning figure: the summary recomputes it from the seed means.
+    old = json.loads((tmp_path / "cmp" / "compare.json").read_text())
+    del old["differences"]["a - b"]["over_seeds"]["seeds_to_separate"]
+    (tmp_path / "cmp" / "compare.json").write_text(json.dumps(old))
+    assert main(["summary", "--cell", f"one={tmp_path / 'cmp'}", "--out", str(tmp_path / "sum")]) == 0
+    assert f"] no | {d['over_seeds']['seeds_to_separate']} |" in (tmp_path / "sum" / "summary.md").read_text()

@@ -421,14 +421,18 @@ def test_study_report_measures_the_papers_orderings_on_matched_seeds(tmp_path, c
     assert headline["paper_diff"] == pytest.approx(69.7 - 34.3) and headline["seeds"] == [0, 1]
     assert headline["verdict"] == ("reproduces (separated)" if ci[0] > 0 else "same direction, not separated")
     assert headline["per_seed"] == pytest.approx([0.5, 0.25])  # seed 0: 0.625 - 0.125, seed 1: 0.5 - 0.25
+    # Planning: mean 0.375, sd 0.177 per seed; t(0.975, 2) 0.177 / sqrt(3) = 0.44 > 0.375, t(0.975, 3) 0.177 / 2 = 0.28.
+    assert headline["seeds_to_separate"] == 4
     heavy = got[("heavy-encoder", "separate-latent")]  # matched on seed 0 only: 4/4 vs 4/4, 1/4 vs 2/4
     assert heavy["seeds"] == [0] and heavy["diff"] == pytest.approx(-0.125)
-    assert heavy["verdict"] == "reversed, not separated"
+    assert heavy["verdict"] == "reversed, not separated" and heavy["seeds_to_separate"] is None  # one seed
     (tmp_path / "study.json").write_text(json.dumps(result))
     assert cli(["study", "report", str(tmp_path)]) == 0
     text = capsys.readouterr().out
     assert "| `main-only` < `separate-latent` | +37.5" in text and "| +35.4 | 0, 1 | +50.0 / +25.0 |" in text
     assert "| 34.3 (Fig. 4) |" in text  # the paper's number beside the arm
+    assert "| reproduces (separated) | 4 |" in text or "| same direction, not separated | 4 |" in text
+    assert "| reversed, not separated | - |" in text and "Seeds to separate:" in text
 
 
 def test_factorial_main_effects_pool_every_arm_on_the_seeds_all_of_them_ran(tmp_path, capsys):
@@ -456,6 +460,8 @@ def test_factorial_main_effects_pool_every_arm_on_the_seeds_all_of_them_ran(tmp_
     assert path["episodes"] == [96, 96] and path["paper_diff"] == pytest.approx(77.9 - 72.425)
     half = t.ppf(0.975, 2) * statistics.stdev([0.25, 0.25, 0.125]) / 3 ** 0.5  # Student t over the 3 seeds
     assert path["ci95_over_seeds"] == pytest.approx([d - half, d + half])
+    assert path["seeds_to_separate"] == 3  # already separated over its 3 seeds: the half-width is below d
+    assert half < d
     one = next(o for o in paper_orderings(result["plan"], result["runs"]) if o["lower"] == "unified-rgb"
                and o["higher"] == "separate-rgb")
     assert one["diff"] == pytest.approx(path["diff"]) and path["ci95"][1] - path["ci95"][0] < one["ci95"][1] - one["ci95"][0]

@@ -17,7 +17,10 @@ added in quadrature (tasks are independent episodes). An ordering is called "sep
 when that interval excludes 0. That interval sees evaluation noise only; beside it, with >= 2
 training seeds per model, `over_seeds` is Welch's t interval for the difference of the seed means
 (each seed's mean success over tasks): it sees seed-to-seed spread too, at the cost of few degrees
-of freedom, and is the stricter test.
+of freedom, and is the stricter test. Each difference also carries two planning figures
+(eval/power.py): `episodes_to_separate`, the evaluation episodes per model, and
+`over_seeds.seeds_to_separate`, the training seeds per model, at which the measured difference
+and spread would separate at 95%: what the next run needs, not a result.
 
 A model can also be one model of an earlier comparison, `--model NAME=COMPARE.json#MODEL` (its
 run directories may be gone): its pooled row is used as it is, and it must have met the same
@@ -38,6 +41,7 @@ import statistics
 import sys
 from pathlib import Path
 
+from futureduet.eval.power import MAX_SEEDS, episodes_to_separate, seeds_to_separate_welch
 from futureduet.eval.stats import wilson_interval
 from futureduet.json_files import read_json_object
 
@@ -114,13 +118,15 @@ def welch_seed_diff(a: list[float], b: list[float]) -> dict | None:
     from scipy import stats
 
     d = statistics.fmean(a) - statistics.fmean(b)
-    out = {"mean_diff": d, "seeds": [len(a), len(b)], "ci95": None, "df": None, "separated": False}
+    out = {"mean_diff": d, "seeds": [len(a), len(b)], "ci95": None, "df": None, "separated": False,
+           "seeds_to_separate": None}
     if statistics.variance(a) + statistics.variance(b) == 0:
         return out
     res = stats.ttest_ind(a, b, equal_var=False)
     ci = res.confidence_interval(0.95)
     lo, hi = float(ci.low), float(ci.high)
-    return {**out, "ci95": [lo, hi], "df": float(res.df), "separated": lo > 0 or hi < 0}
+    return {**out, "ci95": [lo, hi], "df": float(res.df), "separated": lo > 0 or hi < 0,
+            "seeds_to_separate": seeds_to_separate_welch(d, statistics.stdev(a), statistics.stdev(b))}
 
 
 def compared_model(spec: str) -> tuple[tuple, dict, dict | None, int | None]:
@@ -188,7 +194,10 @@ def compare(models: list[tuple[str, str]]) -> dict:
         d, (lo, hi) = combine_task_differences(parts)
         diffs[f"{first} - {name}"] = {"mean_diff": d, "ci95": [lo, hi], "separated": lo > 0 or hi < 0,
                                       "per_task": {t: {"diff": p[0], "ci95": [p[1], p[2]]} for t, p in zip(tasks, parts)},
-                                      "over_seeds": welch_seed_diff(table[first]["seed_means"], table[name]["seed_means"])}
+                                      "over_seeds": welch_seed_diff(table[first]["seed_means"], table[name]["seed_means"]),
+                                      "episodes_to_separate": episodes_to_separate(
+                                          [table[first]["tasks"][t]["success"] for t in tasks],
+                                          [table[name]["tasks"][t]["success"] for t in tasks])}
     return {"suite": suite, "setting": setting, "tasks": list(tasks),
             "episodes_per_task_per_run": len(task_seeds[tasks[0]]), "task_seeds": task_seeds,
             "seeds_not_recorded": unverified, "models": table, "differences": diffs}
@@ -229,10 +238,25 @@ def markdown(c: dict) -> str:
             lines += ["", (f"Over training seeds ({w['seeds'][0]} and {w['seeds'][1]}): {w['mean_diff']:+.3f}, 95% CI "
                           f"[{w['ci95'][0]:+.3f}, {w['ci95'][1]:+.3f}] (Welch t on the seeds' mean success, "
                           f"{w['df']:.1f} df): {verdict}.")]
+        lines += ["", _power_line(d, w)]
     for name in c.get("seeds_not_recorded") or []:
         lines += ["", (f"({name}: from a compare.json written before compare kept its seeds; it is matched on "
                       "suite, setting, tasks and episodes per task and run, not seed by seed.)")]
     return "\n".join(lines) + "\n"
+
+
+def _power_line(d: dict, w: dict | None) -> str:
+    """The planning figures (eval/power.py) of one difference, as one sentence."""
+    n_ep = d.get("episodes_to_separate")
+    parts = [f"about {n_ep:,} evaluation episodes per model" if n_ep else None]
+    if w is not None and w.get("ci95") is not None:
+        n = w.get("seeds_to_separate")
+        parts.append(f"about {n} training seeds per model" if n else f"more than {MAX_SEEDS} training seeds per model")
+    parts = [p for p in parts if p]
+    if not parts:
+        return "Planning: the two means are equal; no sample size separates them."
+    return (f"Planning (eval/power.py; the measured difference and spread taken as the truth): {' and '.join(parts)} "
+            "would separate this difference at 95%.")
 
 
 def plot(c: dict, path: Path) -> None:

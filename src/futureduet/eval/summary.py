@@ -15,7 +15,8 @@ grey the interval over training seeds).
 
 The "over seeds" column is Welch's t interval on the training seeds' mean successes
 (`compare.welch_seed_diff`), taken from compare.json's `over_seeds`; a compare.json written before
-compare kept it gets it from its own `seed_means`, the same numbers.
+compare kept it (or its `seeds_to_separate` planning figure, eval/power.py) gets it from its own
+`seed_means`, the same numbers.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from futureduet.eval.compare import CompareError, labelled_arg, run_command, welch_seed_diff
+from futureduet.eval.power import MAX_SEEDS
 from futureduet.json_files import read_json_object
 
 
@@ -59,8 +61,9 @@ def summarize(cells: list[tuple[str, str]]) -> dict:
             v = c["models"][m]
             models[m] = {"mean_success": v["mean_success"], "seed_sd": v["seed_sd"],
                          "seeds": len(v["seed_means"]), **v["pooled"]}
-        seeds = d["over_seeds"] if "over_seeds" in d else welch_seed_diff(c["models"][a]["seed_means"],
-                                                                          c["models"][b]["seed_means"])
+        seeds = d.get("over_seeds")
+        if seeds is not None and "seeds_to_separate" not in seeds or "over_seeds" not in d:  # an older compare.json
+            seeds = welch_seed_diff(c["models"][a]["seed_means"], c["models"][b]["seed_means"])
         rows.append({"cell": label, "suite": c["suite"], "setting": c["setting"], "tasks": len(c["tasks"]),
                      "models": models, "mean_diff": d["mean_diff"], "ci95": d["ci95"], "separated": d["separated"],
                      "over_seeds": seeds})
@@ -83,6 +86,12 @@ def _over_seeds(w: dict | None) -> str:
     return f"{_signed(w['mean_diff'])} [{_signed(w['ci95'][0])}, {_signed(w['ci95'][1])}] {'yes' if w['separated'] else 'no'}"
 
 
+def _seeds_to_separate(w: dict | None) -> str:
+    if w is None or w["ci95"] is None:
+        return "-"
+    return f"> {MAX_SEEDS}" if w["seeds_to_separate"] is None else str(w["seeds_to_separate"])
+
+
 def markdown(s: dict) -> str:
     a, b = s["models"]
     lines = [f"### {s['pair']}, every comparison", "",
@@ -90,15 +99,19 @@ def markdown(s: dict) -> str:
               "successes/episodes; difference of mean success with its 95% interval (Newcombe per task, "
               "combined; evaluation noise only), from each cell's compare.json; over seeds: Welch's t "
               "interval on the training seeds' mean successes (seed spread included; - with fewer than 2 "
-              "seeds per model)."), "",
-             f"| cell | tasks | seeds | {a} | {b} | difference [95% CI] | separated | over seeds [95% CI] |",
-             "|---|---:|---:|---:|---:|---:|---|---|"]
+              "seeds per model); seeds to separate: the training seeds per model at which the measured "
+              "difference and seed spread would separate over seeds (eval/power.py; a planning figure, "
+              "not a result)."), "",
+             (f"| cell | tasks | seeds | {a} | {b} | difference [95% CI] | separated | over seeds [95% CI] "
+              "| seeds to separate |"),
+             "|---|---:|---:|---:|---:|---:|---|---|---:|"]
     for r in s["cells"]:
         seeds = {v["seeds"] for v in r["models"].values()}
         lines.append(f"| {r['cell']} | {r['tasks']} | {'/'.join(str(x) for x in sorted(seeds))} | "
                      f"{_model(r['models'][a])} | {_model(r['models'][b])} | "
                      f"{_signed(r['mean_diff'])} [{_signed(r['ci95'][0])}, {_signed(r['ci95'][1])}] | "
-                     f"{'yes' if r['separated'] else 'no'} | {_over_seeds(r.get('over_seeds'))} |")
+                     f"{'yes' if r['separated'] else 'no'} | {_over_seeds(r.get('over_seeds'))} | "
+                     f"{_seeds_to_separate(r.get('over_seeds'))} |")
     wins = sum(r["separated"] and r["mean_diff"] > 0 for r in s["cells"])
     losses = sum(r["separated"] and r["mean_diff"] < 0 for r in s["cells"])
     lines += ["", (f"{a} is separated above {b} in {wins} of {len(s['cells'])} cells and below it in {losses}; "

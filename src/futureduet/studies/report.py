@@ -9,6 +9,7 @@ from __future__ import annotations
 import statistics
 from pathlib import Path
 
+from futureduet.eval.power import MAX_SEEDS, seeds_to_separate_paired
 from futureduet.eval.stats import wilson_interval
 
 
@@ -114,8 +115,12 @@ def _contrast(spec, plan: dict, runs: list[dict], lower: tuple[str, ...], higher
     success = {(r["arm"], r["seed"]): r["mean_success"] for r in matched}
     per_seed = [statistics.fmean(success[a, s] for a in higher) - statistics.fmean(success[a, s] for a in lower)
                 for s in seeds]
+    # Planning figure (eval/power.py): the seeds at which these per-seed differences would separate.
+    to_separate = (seeds_to_separate_paired(statistics.fmean(per_seed), statistics.stdev(per_seed))
+                   if len(per_seed) >= 2 else None)
     return {"diff": d, "ci95": list(ci), "paper_diff": paper, "verdict": _verdict(d, ci), "seeds": seeds,
-            "per_seed": per_seed, "episodes": [sum(n for _, n in side.values()) for side in (sides[1], sides[0])]}
+            "per_seed": per_seed, "seeds_to_separate": to_separate,
+            "episodes": [sum(n for _, n in side.values()) for side in (sides[1], sides[0])]}
 
 
 def _verdict(d: float, ci) -> str:
@@ -145,18 +150,19 @@ def _effects_markdown(rows: list[dict]) -> list[str]:
              "arms without, points; training seeds every arm of the effect ran; per task, each side's episodes "
              "pooled over its arms and seeds, Newcombe, combined):"), "",
              ("| effect | ours, points [95% CI] | paper, points | episodes (without / with) | training seeds "
-             "| per seed | over seeds, t 95% CI | verdict |"),
-             "|---|---:|---:|---:|---|---|---:|---|"]
+             "| per seed | over seeds, t 95% CI | verdict | seeds to separate |"),
+             "|---|---:|---:|---:|---|---|---:|---|---:|"]
     for r in rows:
         paper = "-" if r["paper_diff"] is None else f"{r['paper_diff']:+.1f}"
         over = r.get("ci95_over_seeds")
         over = "-" if over is None else f"[{100 * over[0]:+.1f}, {100 * over[1]:+.1f}]"
         lines.append(f"| {r['effect']} | {100 * r['diff']:+.1f} [{100 * r['ci95'][0]:+.1f}, {100 * r['ci95'][1]:+.1f}] "
                      f"| {paper} | {r['episodes'][0]} / {r['episodes'][1]} | {', '.join(map(str, r['seeds']))} | "
-                     + " / ".join(f"{100 * x:+.1f}" for x in r["per_seed"]) + f" | {over} | {r['verdict']} |")
+                     + " / ".join(f"{100 * x:+.1f}" for x in r["per_seed"]) + f" | {over} | {r['verdict']} "
+                     f"| {_seeds_to_separate(r)} |")
     lines += ["", ("(The verdict reads the episode interval. The t interval over training seeds, from 3 seeds on, "
               "also covers seed-to-seed spread: where it contains 0, the effect is not shown to survive a new "
-              "training seed.)")]
+              "training seed.)"), "", SEEDS_TO_SEPARATE_NOTE]
     return lines
 
 
@@ -170,15 +176,30 @@ def _orderings_markdown(plan: dict, rows: list[dict]) -> list[str]:
              "on the training seeds both arms ran, 95% interval (Newcombe per task, combined; episodes pooled "
              "over those seeds: evaluation noise, not seed-to-seed spread).")
     lines = ["", intro, "",
-             "| paper claims | ours, points [95% CI] | paper, points | training seeds (both arms) | per seed | verdict |",
-             "|---|---:|---:|---|---|---|"]
+             ("| paper claims | ours, points [95% CI] | paper, points | training seeds (both arms) | per seed | verdict "
+              "| seeds to separate |"),
+             "|---|---:|---:|---|---|---|---:|"]
     for r in rows:
         paper = "-" if r["paper_diff"] is None else f"{r['paper_diff']:+.1f}"
         lines.append(f"| `{r['lower']}` < `{r['higher']}` | {100 * r['diff']:+.1f} "
                      f"[{100 * r['ci95'][0]:+.1f}, {100 * r['ci95'][1]:+.1f}] | {paper} | "
                      f"{', '.join(map(str, r['seeds']))} | "
-                     + " / ".join(f"{100 * x:+.1f}" for x in r.get("per_seed", [])) + f" | {r['verdict']} |")
+                     + " / ".join(f"{100 * x:+.1f}" for x in r.get("per_seed", [])) + f" | {r['verdict']} "
+                     f"| {_seeds_to_separate(r)} |")
+    lines += ["", SEEDS_TO_SEPARATE_NOTE]
     return lines
+
+
+SEEDS_TO_SEPARATE_NOTE = ("(Seeds to separate: the training seeds per arm at which the per-seed differences' t "
+                          "interval would exclude 0, taking their measured mean and sd as the truth, eval/power.py: "
+                          "a planning figure for the next run, not a result.)")
+
+
+def _seeds_to_separate(r: dict) -> str:
+    if len(r.get("per_seed", [])) < 2 or r["diff"] == 0:
+        return "-"
+    n = r.get("seeds_to_separate")
+    return f"> {MAX_SEEDS}" if n is None else str(n)
 
 
 def _fmt(s: dict) -> str:
