@@ -50,3 +50,10 @@ def test_episodes_match_the_normal_formula_and_bracket_newcombe():
         episodes_to_separate([0.5], [0.5, 0.4])
     with pytest.raises(ValueError, match=r"in \[0, 1\]"):
         episodes_to_separate([1.5], [0.5])
+
+
+def test_a_floating_point_tie_is_no_difference():
+    # 0.3 + 0.6 - 0.9 is ~1e-16, not 0: a tie all the same, not a difference needing 10^30 episodes.
+    assert episodes_to_separate([0.3, 0.6], [0.9, 0.0]) is None
+    assert seeds_to_separate_welch(0.3 + 0.6 - 0.9, 0.1, 0.1) is None
+    assert seeds_to_separate_paired(1e-17, 0.1) is None

@@ -247,6 +247,8 @@ def markdown(c: dict) -> str:
 
 def _power_line(d: dict, w: dict | None) -> str:
     """The planning figures (eval/power.py) of one difference, as one sentence."""
+    if abs(d["mean_diff"]) < 1e-12:
+        return "Planning: the two means are equal; no sample size separates them."
     n_ep = d.get("episodes_to_separate")
     parts = [f"about {n_ep:,} evaluation episodes per model" if n_ep else None]
     if w is not None and w.get("ci95") is not None:
@@ -254,7 +256,7 @@ def _power_line(d: dict, w: dict | None) -> str:
         parts.append(f"about {n} training seeds per model" if n else f"more than {MAX_SEEDS} training seeds per model")
     parts = [p for p in parts if p]
     if not parts:
-        return "Planning: the two means are equal; no sample size separates them."
+        return "Planning: no figure (the difference was written before compare kept its planning figures)."
     return (f"Planning (eval/power.py; the measured difference and spread taken as the truth): {' and '.join(parts)} "
             "would separate this difference at 95%.")
 

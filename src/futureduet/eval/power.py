@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 
 MAX_SEEDS = 100  # beyond this a figure says "more than 100": no study here runs that many
+TIE = 1e-12  # equal success counts can differ by ~1e-17 in floating point: a tie, not a difference
 
 
 def seeds_to_separate_welch(diff: float, sd_a: float, sd_b: float, max_seeds: int = MAX_SEEDS) -> int | None:
@@ -27,7 +28,7 @@ def seeds_to_separate_welch(diff: float, sd_a: float, sd_b: float, max_seeds: in
     None if none does (or diff is 0). Zero spread in both models separates any non-zero diff at 2."""
     from scipy.stats import t
 
-    if diff == 0:
+    if abs(diff) < TIE:
         return None
     va, vb = sd_a**2, sd_b**2
     if va + vb == 0:
@@ -44,7 +45,7 @@ def seeds_to_separate_paired(diff: float, sd: float, max_seeds: int = MAX_SEEDS)
     excludes 0 at this mean and sd; None if none does (or diff is 0)."""
     from scipy.stats import t
 
-    if diff == 0:
+    if abs(diff) < TIE:
         return None
     if sd == 0:
         return 2
@@ -68,7 +69,7 @@ def episodes_to_separate(rates_a: list[float], rates_b: list[float]) -> int | No
             raise ValueError(f"success rates must be in [0, 1], got {p}")
     tasks = len(rates_a)
     d = (sum(rates_a) - sum(rates_b)) / tasks
-    if d == 0:
+    if abs(d) < TIE:
         return None
     var = sum(p * (1 - p) for p in (*rates_a, *rates_b)) / tasks
     return max(tasks, tasks * math.ceil(var * (1.959964 / d) ** 2 / tasks))

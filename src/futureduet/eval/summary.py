@@ -89,6 +89,8 @@ def _over_seeds(w: dict | None) -> str:
 def _seeds_to_separate(w: dict | None) -> str:
     if w is None or w["ci95"] is None:
         return "-"
+    if abs(w["mean_diff"]) < 1e-12:
+        return "none (a tie)"
     return f"> {MAX_SEEDS}" if w["seeds_to_separate"] is None else str(w["seeds_to_separate"])
 
 
