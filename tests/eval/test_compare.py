@@ -159,3 +159,25 @@ def test_over_seeds_is_welchs_t_interval_on_the_seed_means(tmp_path):
     (tmp_path / "cmp" / "compare.json").write_text(json.dumps(old))
     assert main(["summary", "--cell", f"one={tmp_path / 'cmp'}", "--out", str(tmp_path / "sum")]) == 0
     assert f"] no | {d['over_seeds']['seeds_to_separate']} |" in (tmp_path / "sum" / "summary.md").read_text()
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda r: r["tasks"]["push"].update(episodes="2"), "need integers 0 <= successes <= episodes"),
+    (lambda r: r["tasks"]["push"].update(successes=3), "need integers 0 <= successes <= episodes"),
+    (lambda r: r["tasks"]["push"].update(successes=True), "need integers"),
+    (lambda r: r["tasks"]["push"].update(success=0.9), "is not successes / episodes = 2/2"),
+    (lambda r: r["tasks"]["push"].pop("episodes"), "needs success, successes and episodes"),
+    (lambda r: r.update(tasks={}), "non-empty object"),
+    (lambda r: r.update(mean_success="half"), "mean_success must be a number"),
+    (lambda r: r["task_seeds"].update(push=[1]), "one integer seed per episode"),
+])
+def test_malformed_results_are_refused_by_file_task_and_field(tmp_path, edit, message):
+    _results(tmp_path / "a", {"push": [True, False]})
+    _results(tmp_path / "b", {"push": [True, True]})
+    f = tmp_path / "b" / "results.json"
+    r = json.loads(f.read_text())
+    edit(r)
+    f.write_text(json.dumps(r))
+    with pytest.raises(CompareError, match=message) as err:
+        compare([("a", str(tmp_path / "a")), ("b", str(tmp_path / "b"))])
+    assert str(f) in str(err.value)

@@ -58,12 +58,47 @@ def load_results(pattern: str) -> list[tuple[str, dict]]:
         f = Path(d) / "results.json" if Path(d).is_dir() else Path(d)
         if f.is_file():
             r = read_json_object(f, CompareError)
-            if not {"suite", "setting", "tasks", "mean_success"} <= set(r):
-                raise CompareError(f"{f} is not an `eval sim` results.json (needs suite, setting, tasks, mean_success)")
+            check_results(f, r)
             out.append((str(f.parent), r))
     if not out:
         raise CompareError(f"'{pattern}' matches no eval sim output (a directory holding results.json)")
     return out
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_rate(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and 0.0 <= x <= 1.0
+
+
+def check_results(f: Path, r: dict) -> None:
+    """Refuse a results.json whose counts cannot be pooled, naming the file, task and field, before
+    any arithmetic on them (a hand-edited or truncated file otherwise fails deep in the statistics)."""
+    if not {"suite", "setting", "tasks", "mean_success"} <= set(r):
+        raise CompareError(f"{f} is not an `eval sim` results.json (needs suite, setting, tasks, mean_success)")
+    if not isinstance(r["tasks"], dict) or not r["tasks"]:
+        raise CompareError(f"{f}: 'tasks' must be a non-empty object of task -> counts")
+    if not _is_rate(r["mean_success"]):
+        raise CompareError(f"{f}: mean_success must be a number in [0, 1], got {r['mean_success']!r}")
+    seeds = r.get("task_seeds")
+    if seeds is not None and not isinstance(seeds, dict):
+        raise CompareError(f"{f}: task_seeds must be an object of task -> list of seeds")
+    for t, v in r["tasks"].items():
+        where = f"{f}: task {t!r}"
+        if not isinstance(v, dict) or not {"success", "successes", "episodes"} <= set(v):
+            raise CompareError(f"{where} needs success, successes and episodes")
+        k, n = v["successes"], v["episodes"]
+        if not (_is_int(k) and _is_int(n) and n >= 1 and 0 <= k <= n):
+            raise CompareError(f"{where}: need integers 0 <= successes <= episodes, episodes >= 1; got "
+                               f"successes={k!r}, episodes={n!r}")
+        if not _is_rate(v["success"]) or abs(v["success"] - k / n) > 1e-3:  # eval sim rounds to 4 places
+            raise CompareError(f"{where}: success {v['success']!r} is not successes / episodes = {k}/{n}")
+        if seeds is not None:
+            s = seeds.get(t)
+            if not isinstance(s, list) or len(s) != n or not all(_is_int(x) for x in s):
+                raise CompareError(f"{where}: task_seeds must list one integer seed per episode ({n})")
 
 
 def _episodes_key(r: dict) -> tuple:
