@@ -191,8 +191,9 @@ def _orderings_markdown(plan: dict, rows: list[dict]) -> list[str]:
 
 
 SEEDS_TO_SEPARATE_NOTE = ("(Seeds to separate: the training seeds per arm at which the per-seed differences' t "
-                          "interval would exclude 0, taking their measured mean and sd as the truth, eval/power.py: "
-                          "a planning figure for the next run, not a result.)")
+                          "interval would exclude 0 in the measured direction, taking their measured mean and sd as "
+                          "the truth, eval/power.py: a planning figure for the next run, not a result; at or below "
+                          "the seeds run, the per-seed differences already separate over seeds.)")
 
 
 def _seeds_to_separate(r: dict) -> str:
