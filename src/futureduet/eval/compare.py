@@ -41,7 +41,7 @@ import statistics
 import sys
 from pathlib import Path
 
-from futureduet.eval.power import MAX_SEEDS, episodes_to_separate, seeds_to_separate_welch
+from futureduet.eval.power import MAX_SEEDS, TIE, episodes_to_separate, seeds_to_separate_welch
 from futureduet.eval.stats import wilson_interval
 from futureduet.json_files import read_json_object
 
@@ -282,7 +282,7 @@ def markdown(c: dict) -> str:
 
 def _power_line(d: dict, w: dict | None) -> str:
     """The planning figures (eval/power.py) of one difference, as one sentence."""
-    if abs(d["mean_diff"]) < 1e-12:
+    if abs(d["mean_diff"]) < TIE:
         return "Planning: the two means are equal; no sample size separates them."
     n_ep = d.get("episodes_to_separate")
     parts = [f"about {n_ep:,} evaluation episodes per model" if n_ep else None]

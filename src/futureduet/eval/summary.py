@@ -24,7 +24,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from futureduet.eval.compare import CompareError, labelled_arg, run_command, welch_seed_diff
-from futureduet.eval.power import MAX_SEEDS
+from futureduet.eval.power import MAX_SEEDS, TIE
 from futureduet.json_files import read_json_object
 
 
@@ -62,7 +62,8 @@ def summarize(cells: list[tuple[str, str]]) -> dict:
             models[m] = {"mean_success": v["mean_success"], "seed_sd": v["seed_sd"],
                          "seeds": len(v["seed_means"]), **v["pooled"]}
         seeds = d.get("over_seeds")
-        if seeds is not None and "seeds_to_separate" not in seeds or "over_seeds" not in d:  # an older compare.json
+        older = "over_seeds" not in d or (seeds is not None and "seeds_to_separate" not in seeds)
+        if older:  # a compare.json from before compare kept these: the same numbers from its seed means
             seeds = welch_seed_diff(c["models"][a]["seed_means"], c["models"][b]["seed_means"])
         rows.append({"cell": label, "suite": c["suite"], "setting": c["setting"], "tasks": len(c["tasks"]),
                      "models": models, "mean_diff": d["mean_diff"], "ci95": d["ci95"], "separated": d["separated"],
@@ -89,7 +90,7 @@ def _over_seeds(w: dict | None) -> str:
 def _seeds_to_separate(w: dict | None) -> str:
     if w is None or w["ci95"] is None:
         return "-"
-    if abs(w["mean_diff"]) < 1e-12:
+    if abs(w["mean_diff"]) < TIE:
         return "none (a tie)"
     return f"> {MAX_SEEDS}" if w["seeds_to_separate"] is None else str(w["seeds_to_separate"])
 
