@@ -14,6 +14,7 @@ Legend: B batch, V wrist views, T history frames, N_w tokens per view, d_w encod
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from einops import rearrange
 from torch import nn
 
@@ -44,14 +45,24 @@ class OnlineWristEncoder(nn.Module):
 
     def forward(self, wrist: torch.Tensor) -> torch.Tensor:
         """wrist (B, V, T, 3, h, w) in [-1, 1] -> H^w (B, V*N_w, d_w)."""
-        b, v = wrist.shape[:2]
         check_wrist_images(wrist, self.cfg)
-        x = rearrange(wrist, "b v t c h w -> (b v) c t h w")
-        x = self.patch(x.to(self.patch.weight.dtype))  # (B*V, d, T', h', w')
-        x = rearrange(x, "(b v) d t h w -> b v (t h w) d", b=b, v=v)
-        x = x + self.pos + self.view_embed[:, :v]
+        x = self.embed_tubelets(wrist)
+        x = x + self.pos + self.view_embed[:, : wrist.shape[1]]
         x = self.layers(x.flatten(1, 2))
         return self.norm(x)
+
+    def embed_tubelets(self, wrist: torch.Tensor) -> torch.Tensor:
+        """(B, V, T, 3, h, w) -> (B, V, N_w, d_w): the tubelet Conv3d `self.patch`, computed as the
+        matmul it is (stride = kernel, so tubelets do not overlap) on flattened tubelets. On CPU,
+        oneDNN's Conv3d at these sizes costs ~0.8 ms per deployed call against ~0.2 for the matmul
+        (3% of a bimanual tiny call; docs/performance.md); the weights stay the Conv3d's, so
+        checkpoints load unchanged and `tests/models/test_wrist_encoder.py` checks it against it."""
+        tb, p = self.cfg.tubelet_size, self.cfg.patch_size
+        t, h, w = self.grid  # Conv3d drops a remainder that fills no whole tubelet: so does this crop
+        x = wrist[:, :, : t * tb, :, : h * p, : w * p].to(self.patch.weight.dtype)
+        # (c a p q): the flattening order of Conv3d's weight (out, c, kt, kh, kw)
+        x = rearrange(x, "b v (t a) c (h p) (w q) -> b v (t h w) (c a p q)", a=tb, p=p, q=p)
+        return F.linear(x, self.patch.weight.flatten(1), self.patch.bias)
 
 
 class TeacherWristEncoder(nn.Module):
