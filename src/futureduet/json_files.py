@@ -41,3 +41,8 @@ def read_json_object(path: str | Path, error: Callable[[str], Exception] = Value
     if not isinstance(obj, dict):
         raise error(f"{name} is not a JSON object (got {type(obj).__name__})")
     return obj
+
+
+def is_json_int(v) -> bool:
+    """A JSON integer as `json` loads it: an int that is not a bool (`true` loads as True, an int)."""
+    return isinstance(v, int) and not isinstance(v, bool)

@@ -43,7 +43,7 @@ from pathlib import Path
 
 from futureduet.eval.power import MAX_SEEDS, TIE, episodes_to_separate, seeds_to_separate_welch
 from futureduet.eval.stats import wilson_interval
-from futureduet.json_files import read_json_object
+from futureduet.json_files import is_json_int, read_json_object
 
 
 class CompareError(ValueError):
@@ -63,10 +63,6 @@ def load_results(pattern: str) -> list[tuple[str, dict]]:
     if not out:
         raise CompareError(f"'{pattern}' matches no eval sim output (a directory holding results.json)")
     return out
-
-
-def _is_int(x) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool)
 
 
 def _is_rate(x) -> bool:
@@ -90,14 +86,14 @@ def check_results(f: Path, r: dict) -> None:
         if not isinstance(v, dict) or not {"success", "successes", "episodes"} <= set(v):
             raise CompareError(f"{where} needs success, successes and episodes")
         k, n = v["successes"], v["episodes"]
-        if not (_is_int(k) and _is_int(n) and n >= 1 and 0 <= k <= n):
+        if not (is_json_int(k) and is_json_int(n) and n >= 1 and 0 <= k <= n):
             raise CompareError(f"{where}: need integers 0 <= successes <= episodes, episodes >= 1; got "
                                f"successes={k!r}, episodes={n!r}")
         if not _is_rate(v["success"]) or abs(v["success"] - k / n) > 1e-3:  # eval sim rounds to 4 places
             raise CompareError(f"{where}: success {v['success']!r} is not successes / episodes = {k}/{n}")
         if seeds is not None:
             s = seeds.get(t)
-            if not isinstance(s, list) or len(s) != n or not all(_is_int(x) for x in s):
+            if not isinstance(s, list) or len(s) != n or not all(is_json_int(x) for x in s):
                 raise CompareError(f"{where}: task_seeds must list one integer seed per episode ({n})")
 
 

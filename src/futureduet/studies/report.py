@@ -9,7 +9,7 @@ from __future__ import annotations
 import statistics
 from pathlib import Path
 
-from futureduet.eval.power import MAX_SEEDS, seeds_to_separate_paired
+from futureduet.eval.power import MAX_SEEDS, TIE, seeds_to_separate_paired
 from futureduet.eval.stats import wilson_interval
 
 
@@ -107,7 +107,7 @@ def _contrast(spec, plan: dict, runs: list[dict], lower: tuple[str, ...], higher
     if not parts:
         return None
     d, ci = combine_task_differences(parts)
-    d = 0.0 if abs(d) < 1e-12 else d  # equal counts can sum to ~1e-18 in floating point: a tie, not a sign
+    d = 0.0 if abs(d) < TIE else d  # equal counts can sum to ~1e-18 in floating point: a tie, not a sign
     papers = [[spec.arm(a).paper for a in side] for side in (higher, lower)]
     paper = (statistics.fmean(papers[0]) - statistics.fmean(papers[1])
              if all(p is not None for side in papers for p in side) else None)

@@ -25,7 +25,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from futureduet.data.errors import DataError, StaleCacheError
-from futureduet.json_files import read_json_object, write_json_atomic
+from futureduet.json_files import is_json_int, read_json_object, write_json_atomic
 
 FORMAT = "futureduet-cache"
 VERSION = 1
@@ -104,16 +104,12 @@ def read_cache_meta(cache: Path) -> dict:
     meta = read_json(top, "cache.json")
     shards = meta.get("shards")
     ok = isinstance(meta.get("config_fingerprint"), str) and isinstance(shards, list) and all(
-        isinstance(s, dict) and _is_int(s.get("index")) and isinstance(s.get("episodes"), list)
-        and all(_is_int(e) for e in s["episodes"]) for s in shards)
+        isinstance(s, dict) and is_json_int(s.get("index")) and isinstance(s.get("episodes"), list)
+        and all(is_json_int(e) for e in s["episodes"]) for s in shards)
     if not ok:
         raise DataError("cache.json lacks a config_fingerprint or a valid shard plan (damaged or not "
                         "written by `futureduet cache`): rebuild the cache", file=top)
     return meta
-
-
-def _is_int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
 
 
 def read_manifest(path: Path) -> dict:
