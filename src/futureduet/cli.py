@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import os
 import signal
 import sys
 
@@ -39,6 +40,14 @@ def main(argv: list[str] | None = None) -> int:
     return _dispatch(list(argv))
 
 
+def quiet_hub_progress(argv: list[str]) -> None:
+    """With --no-progress, also silence Hugging Face's bars (e.g. transformers' "Loading weights"
+    when an eval worker loads the text encoder). Set before the group imports transformers, and in
+    the environment, so worker processes inherit it."""
+    if "--no-progress" in argv:
+        os.environ["HF_HUB_DISABLE_PROGRESS_BARS"] = "1"
+
+
 def _dispatch(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         print(_usage())
@@ -51,5 +60,6 @@ def _dispatch(argv: list[str]) -> int:
         hint = f" Did you mean '{close[0]}'?" if close else ""
         print(f"futureduet: unknown command '{group}'.{hint}\n\n{_usage()}", file=sys.stderr)
         return 2
+    quiet_hub_progress(rest)
     module = importlib.import_module(GROUPS[group][0])
     return int(module.main(rest) or 0)
