@@ -31,7 +31,5 @@ def test_tubelet_embedding_equals_the_conv3d_it_replaces(preset, wrist):
     got.square().sum().backward()
     g_lin = enc.patch.weight.grad.clone()
     enc.patch.weight.grad = None
-    ref2 = rearrange(enc.patch(rearrange(x, "b v t c h w -> (b v) c t h w")), "(b v) d t h w -> b v (t h w) d",
-                     v=w.num_views)
-    ref2.square().sum().backward()
+    ref.square().sum().backward()  # the Conv3d's own graph, built above
     torch.testing.assert_close(g_lin, enc.patch.weight.grad, atol=1e-4, rtol=1e-4)
