@@ -168,20 +168,33 @@ def test_batch_is_refused_where_it_cannot_apply(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_batched_episodes_are_the_episodes_run_one_by_one(tmp_path):
+def test_batched_episodes_are_the_episodes_run_one_by_one(tmp_path, monkeypatch):
     # `--batch 2` runs the same seeds with the same per-episode noise: every episode ends the same
-    # way, at the same step, as with `--batch 1` (in process and on 2 workers). Only the rounding
-    # of the batched matmul differs, so the final distances agree closely, not bit for bit.
+    # way, at the same step, as with `--batch 1` (in process, and batched on 1 and 2 workers). Only
+    # the rounding of the batched matmul differs, so the final distances agree closely, not bit for bit.
+    # Batched episodes always run on the crash-guarded pool (eval/worker_pool.py), with one worker
+    # too: their threads' rendering has crashed Mesa's GL driver in the calling process.
+    from futureduet.eval import sim_eval
     from futureduet.eval.sim_eval import EvalConfig, run_eval
     from futureduet.policy.testing import make_tiny_checkpoint
 
+    pools = []
+
+    def spy(fn, jobs, workers, *a, **k):
+        pools.append((fn.__name__, workers))
+        return real_run_jobs(fn, jobs, workers, *a, **k)
+
+    real_run_jobs = sim_eval.run_jobs
+    monkeypatch.setattr(sim_eval, "run_jobs", spy)
     ckpt = str(make_tiny_checkpoint(tmp_path / "c", "tiny"))
     rows = {}
     for batch, workers in ((1, 1), (2, 1), (2, 2)):
         out = tmp_path / f"b{batch}w{workers}"
+        pools.clear()
         s = run_eval(EvalConfig(policy=ckpt, suite="mw-quick", tasks=("drawer-close", "push"), episodes=2,
                                 out=str(out), videos=0, progress=False, batch=batch, workers=workers))
         assert s["throughput"]["batch"] == batch and s["throughput"]["new_episodes"] == 4
+        assert pools == ([] if batch == 1 else [("eval_batch_job", workers)])
         rows[batch, workers] = sorted((json.loads(f.read_text()) for f in (out / "episodes").rglob("*.json")),
                                       key=lambda r: (r["task"], r["seed"]))
         assert not any(r.get("error") for r in rows[batch, workers])

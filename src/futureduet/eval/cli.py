@@ -28,7 +28,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="output directory (re-running resumes)")
     s.add_argument("--workers", type=int, default=1)
     s.add_argument("--max-worker-restarts", type=int, default=2, metavar="N",
-                   help="with --workers > 1: replace a pool whose worker died (a native crash) up to N times, "
+                   help="with --workers > 1 or --batch > 1: replace a pool whose worker died (a native crash) up to N times, "
                         "rerunning its unfinished episodes from their start (default 2)")
     s.add_argument("--image-size", type=int, default=None,
                    help="square render side of every camera (default: the policy's main image side, else 64); "

@@ -26,7 +26,6 @@ from __future__ import annotations
 import json
 import os
 import socket
-import threading
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -74,7 +73,7 @@ class EvalConfig:
     # Checkpoints only: run this many episodes of a task at once per worker, their re-planning
     # calls batched into one model call (eval/batched.py); the same seeds and per-episode noise.
     batch: int = 1
-    # --workers > 1: how many times a pool whose worker died (a native crash) is replaced, its
+    # --workers > 1 or --batch > 1: how many times a pool whose worker died (a native crash) is replaced, its
     # unfinished episodes rerun (eval/worker_pool.py), before the evaluation stops.
     max_worker_restarts: int = 2
 
@@ -249,9 +248,9 @@ def eval_job(cfg_dict: dict, task: str, seed: int, video: bool) -> dict:
     return _episode(cfg, env, policy, meta, task, seed, video)
 
 
-def eval_batch_job(cfg_dict: dict, task: str, items: list[tuple[int, bool]], on_done=None) -> list[dict]:
+def eval_batch_job(cfg_dict: dict, task: str, items: list[tuple[int, bool]]) -> list[dict]:
     """`eval_job` for several (seed, video) episodes of one task, `cfg.batch` at a time with
-    batched policy calls (eval/batched.py); `on_done(row)` is called as each episode ends."""
+    batched policy calls (eval/batched.py); its rows in `items` order."""
     from futureduet.eval.batched import run_batched, thread_env
     from futureduet.sim.rollout import make_env
 
@@ -268,12 +267,8 @@ def eval_batch_job(cfg_dict: dict, task: str, items: list[tuple[int, bool]], on_
             env = thread_env((task, cfg.setting, cfg.image_size),
                              lambda: make_env(suite, suite.task(task), cfg.setting, cfg.image_size))
         except Exception as e:  # noqa: BLE001
-            row = _error_row(task, seed, e)
-        else:
-            row = _episode(cfg, env, session, meta, task, seed, video)
-        if on_done is not None:
-            on_done(row)
-        return row
+            return _error_row(task, seed, e)
+        return _episode(cfg, env, session, meta, task, seed, video)
 
     return run_batched(policy, items, episode, cfg.batch)
 
@@ -419,20 +414,16 @@ def run_eval(cfg: EvalConfig) -> dict:
         by_task: dict[str, list[tuple[int, bool]]] = {}
         for task, seed, video in jobs:
             by_task.setdefault(task, []).append((seed, video))
-        if cfg.workers > 1 and len(by_task) > 1:
+        # Batched episodes render from several threads at once, which has crashed Mesa's software
+        # GL driver (swrast_dri.so) twice, with --workers 1 too (bimanual, --batch 8, 2026-12-23):
+        # they always run in worker processes, where a crash costs a pool restart and the rerun of
+        # the unfinished episodes, not the evaluation.
+        if by_task:
             restarts = run_jobs(eval_batch_job, [(cfg_dict, t, items) for t, items in by_task.items()],
-                                cfg.workers, lambda rows: results.extend(_report_one(r, bar) for r in rows),
+                                max(1, min(cfg.workers, len(by_task))),
+                                lambda rows: results.extend(_report_one(r, bar) for r in rows),
                                 remaining=lambda job: _unfinished_batch(job, out, results, bar),
                                 max_restarts=cfg.max_worker_restarts, warn=bar.write)
-        else:
-            lock = threading.Lock()
-
-            def report(row: dict) -> None:  # episode threads finish one at a time into the table
-                with lock:
-                    results.append(_report_one(row, bar))
-
-            for t, items in by_task.items():
-                eval_batch_job(cfg_dict, t, items, on_done=report)
     elif cfg.workers > 1 and len(jobs) > 1:
         restarts = run_jobs(eval_job, [(cfg_dict, *j) for j in jobs], cfg.workers,
                             lambda row: results.append(_report_one(row, bar)),

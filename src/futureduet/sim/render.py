@@ -20,6 +20,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import atexit
+import threading
 import weakref
 from collections.abc import Callable, Sequence
 
@@ -28,6 +29,12 @@ import numpy as np
 
 _LIVE_RIGS: weakref.WeakSet = weakref.WeakSet()
 _EXIT_HOOK = False
+# Creating and freeing GL contexts one thread at a time: mujoco's EGL backend initialises its
+# display on the first context without a lock, so threads that start together (`eval sim
+# --batch N`) could each initialise it and register its terminate hook, one of them after
+# `_close_live_rigs`, which then ran on a terminated display (an EGLError traceback per renderer
+# at exit, 3 runs in 21 of 8 threads creating rigs at once before this lock, 0 in 40 after).
+_GL_LOCK = threading.Lock()
 
 
 def _close_live_rigs() -> None:
@@ -108,7 +115,13 @@ class CameraRig:
         self.height, self.width = height, width
         self.rotate180 = set(rotate180)
         self.scene_hook = scene_hook
-        self._renderer = mujoco.Renderer(model, height, width, max_geom=2000)
+        with _GL_LOCK:
+            self._renderer = mujoco.Renderer(model, height, width, max_geom=2000)
+            _LIVE_RIGS.add(self)
+            global _EXIT_HOOK
+            if not _EXIT_HOOK:
+                atexit.register(_close_live_rigs)
+                _EXIT_HOOK = True
         flags = self._renderer.scene.flags
         # Shadows, reflections and the skybox each cost an extra pass on llvmpipe (CPU GL);
         # without them a 64x64 frame renders ~3x faster (measured: 38 ms -> 13 ms on 2 cores).
@@ -116,11 +129,6 @@ class CameraRig:
         flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
         self._seg_on = False
-        _LIVE_RIGS.add(self)
-        global _EXIT_HOOK
-        if not _EXIT_HOOK:
-            atexit.register(_close_live_rigs)
-            _EXIT_HOOK = True
 
     def _update(self, data: mujoco.MjData, camera: str) -> None:
         self._renderer.update_scene(data, camera=camera)
@@ -154,7 +162,8 @@ class CameraRig:
         )
 
     def close(self) -> None:
-        self._renderer.close()
+        with _GL_LOCK:
+            self._renderer.close()
 
 
 def add_box_geom(scene: mujoco.MjvScene, pos: np.ndarray, size: np.ndarray, rgba: np.ndarray,
