@@ -33,7 +33,7 @@ _EXIT_HOOK = False
 # display on the first context without a lock, so threads that start together (`eval sim
 # --batch N`) could each initialise it and register its terminate hook, one of them after
 # `_close_live_rigs`, which then ran on a terminated display (an EGLError traceback per renderer
-# at exit, 3 runs in 21 of 8 threads creating rigs at once before this lock, 0 in 40 after).
+# at exit in 3 of 21 runs of 8 threads creating rigs at once before this lock, 0 of 40 after).
 _GL_LOCK = threading.Lock()
 
 
