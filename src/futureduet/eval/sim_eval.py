@@ -26,9 +26,11 @@ from __future__ import annotations
 import json
 import os
 import socket
+import threading
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Self
 from urllib.parse import urlparse
 
 import numpy as np
@@ -419,11 +421,12 @@ def run_eval(cfg: EvalConfig) -> dict:
         # they always run in worker processes, where a crash costs a pool restart and the rerun of
         # the unfinished episodes, not the evaluation.
         if by_task:
-            restarts = run_jobs(eval_batch_job, [(cfg_dict, t, items) for t, items in by_task.items()],
-                                max(1, min(cfg.workers, len(by_task))),
-                                lambda rows: results.extend(_report_one(r, bar) for r in rows),
-                                remaining=lambda job: _unfinished_batch(job, out, results, bar),
-                                max_restarts=cfg.max_worker_restarts, warn=bar.write)
+            with EpisodeTicker(out, jobs, bar, enabled=cfg.progress) as ticker:
+                restarts = run_jobs(eval_batch_job, [(cfg_dict, t, items) for t, items in by_task.items()],
+                                    max(1, min(cfg.workers, len(by_task))),
+                                    lambda rows: results.extend(_report_one(r, bar, ticker) for r in rows),
+                                    remaining=lambda job: _unfinished_batch(job, out, results, bar, ticker),
+                                    max_restarts=cfg.max_worker_restarts, warn=bar.write)
     elif cfg.workers > 1 and len(jobs) > 1:
         restarts = run_jobs(eval_job, [(cfg_dict, *j) for j in jobs], cfg.workers,
                             lambda row: results.append(_report_one(row, bar)),
@@ -488,7 +491,7 @@ def _unfinished_episode(job: tuple, out: Path, results: list, bar) -> tuple | No
     return None
 
 
-def _unfinished_batch(job: tuple, out: Path, results: list, bar) -> tuple | None:
+def _unfinished_batch(job: tuple, out: Path, results: list, bar, ticker=None) -> tuple | None:
     """After a worker crash: the batch job's episodes not yet on disk (the others are reported)."""
     cfg_dict, task, items = job
     left = []
@@ -497,16 +500,64 @@ def _unfinished_batch(job: tuple, out: Path, results: list, bar) -> tuple | None
         if row is None:
             left.append((seed, video))
         else:
-            results.append(_report_one(row, bar))
+            results.append(_report_one(row, bar, ticker))
     return (cfg_dict, task, left) if left else None
 
 
-def _report_one(row: dict, bar) -> dict:
+def _report_one(row: dict, bar, ticker: EpisodeTicker | None = None) -> dict:
     if row.get("error"):
         bar.write(f"[{row['task']} seed {row['seed']}] {row['error']}")
-    bar.update(1)
+    if ticker is None:
+        bar.update(1)
+    else:  # moves the bar unless the ticker saw the episode's file first
+        ticker.count((row["task"], row["seed"]))
     bar.set_postfix(success=row["success"])
     return row
+
+
+class EpisodeTicker:
+    """Moves the progress bar as each pending episode's file reaches the disk. A batched job
+    returns its task's rows only when the whole task is done, which with one worker is minutes
+    of a still bar; the files appear one by one (written whole, `_episode`), so a thread of the
+    calling process looks for them once a second. Each episode moves the bar once, whichever
+    sees it first: this thread or the row arriving (`_report_one`)."""
+
+    def __init__(self, out: Path, jobs: list[tuple], bar, *, enabled: bool = True, interval: float = 1.0):
+        self._paths = {(task, seed): episode_path(out, task, seed) for task, seed, _ in jobs}
+        self._counted: set[tuple[str, int]] = set()
+        self._lock = threading.Lock()
+        self._bar, self._interval = bar, interval
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._watch, name="eval-progress", daemon=True) if enabled else None
+
+    def __enter__(self) -> Self:
+        if self._thread is not None:
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+
+    def _watch(self) -> None:
+        while not self._stop.wait(self._interval):
+            self.poll()
+
+    def poll(self) -> None:
+        """Counts every pending episode whose file is now on disk."""
+        for key, path in self._paths.items():
+            if key not in self._counted and path.is_file():
+                self.count(key)
+
+    def count(self, key: tuple[str, int]) -> bool:
+        """Moves the bar for `key` (task, seed) and returns True, the first time only."""
+        with self._lock:
+            if key in self._counted:
+                return False
+            self._counted.add(key)
+            self._bar.update(1)
+            return True
 
 
 def progress_summary(rows: list[dict]) -> dict:

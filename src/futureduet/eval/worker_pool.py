@@ -50,7 +50,9 @@ def run_jobs(
             raise WorkerCrashError(
                 f"a worker process died {restarts + 1} times (a native crash, e.g. in the GL driver, or "
                 f"the out-of-memory killer; see dmesg); {len(broken)} job(s) did not finish. What "
-                "finished is kept: run the same command again to resume, or with fewer workers")
+                "finished is kept: run the same command again to resume, or with fewer workers. "
+                "(Calling this from your own script? Workers are spawned and re-import it, so its "
+                "top-level code must sit under `if __name__ == '__main__':`.)")
         restarts += 1
         todo = [j for j in (remaining(b) if remaining else b for b in broken) if j is not None]
         warn(f"a worker process died (BrokenProcessPool); restarting the pool for the {len(todo)} "
