@@ -550,14 +550,12 @@ class EpisodeTicker:
             if key not in self._counted and path.is_file():
                 self.count(key)
 
-    def count(self, key: tuple[str, int]) -> bool:
-        """Moves the bar for `key` (task, seed) and returns True, the first time only."""
+    def count(self, key: tuple[str, int]) -> None:
+        """Moves the bar for `key` (task, seed), the first time only."""
         with self._lock:
-            if key in self._counted:
-                return False
-            self._counted.add(key)
-            self._bar.update(1)
-            return True
+            if key not in self._counted:
+                self._counted.add(key)
+                self._bar.update(1)
 
 
 def progress_summary(rows: list[dict]) -> dict:
