@@ -20,6 +20,11 @@ Several models on one curve: name each point's model, `--point MODEL:X=GLOB` (e.
 `futureduet:2000=... --point fastwam:2000=...`); each model is one series, in the order first
 named. The difference of two models at one budget, episode against episode, is `eval compare`.
 
+With `--target T --extrapolate`, each series also gets a trend (`eval/extrapolate.py`): a
+logistic fit of success in log2 budget, the budget at which it meets T with a cluster-bootstrap
+interval, and its prediction at twice the last budget. It answers "what would the target take?"
+as a planning figure, never as a result; the plot then has a log2 budget axis and the fit dashed.
+
 Writes CURVE/curve.json, CURVE/curve.md and CURVE/curve.png (mean success with Wilson whiskers,
 each training seed as a dot, the target as a dashed line; with one model also a thin line per
 task, with several one coloured line per model).
@@ -28,16 +33,21 @@ task, with several one coloured line per model).
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
+from futureduet.eval import extrapolate as trend
 from futureduet.eval.compare import CompareError, compared_model, load_results, pool_runs, run_command
 
 
 def curve(points: list[tuple[float, str]] | list[tuple[str, float, str]], x_label: str = "budget",
-          target: float | None = None) -> dict:
-    """Points are (X, GLOB) or (MODEL, X, GLOB); MODEL "" is the one unnamed series."""
+          target: float | None = None, extrapolate: bool = False, resamples: int = trend.RESAMPLES) -> dict:
+    """Points are (X, GLOB) or (MODEL, X, GLOB); MODEL "" is the one unnamed series. With
+    `extrapolate` (which needs a target) each series also gets its fitted trend."""
     if not points:
         raise CompareError("give at least one --point X=GLOB")
+    if extrapolate and target is None:
+        raise CompareError("--extrapolate needs --target: the trend is read as the budget that meets it")
     points = [p if len(p) == 3 else ("", *p) for p in points]
     if len({(m, x) for m, x, _ in points}) != len(points):
         raise CompareError("two --point arguments share one budget (of one model); put both globs' runs under one point")
@@ -59,8 +69,14 @@ def curve(points: list[tuple[float, str]] | list[tuple[str, float, str]], x_labe
     by_key = {k: pool_runs(runs, tasks) for k, runs in loaded.items()} | {k: row for k, (_, row) in pooled.items()}
     rows = [{**({"model": m} if m else {}), "x": x, **by_key[m, x]}
             for m, x in sorted(by_key, key=lambda k: (models.index(k[0]), k[1]))]
-    return {"suite": suite, "setting": setting, "tasks": list(tasks), "x_label": x_label, "target": target,
-            **({"models": models} if models != [""] else {}), "points": rows}
+    out = {"suite": suite, "setting": setting, "tasks": list(tasks), "x_label": x_label, "target": target,
+           **({"models": models} if models != [""] else {}), "points": rows}
+    if extrapolate:
+        try:
+            out["extrapolation"] = {m: trend.extrapolate(pts, target, list(tasks), resamples) for m, pts in _series(out).items()}
+        except trend.ExtrapolationError as e:
+            raise CompareError(str(e)) from None
+    return out
 
 
 def _series(c: dict) -> dict[str, list[dict]]:
@@ -100,6 +116,8 @@ def markdown(c: dict) -> str:
                        "not excluded" if hi >= c["target"] else "not reached: the best point's interval ends below it")
             lines.append(f"Target {c['target']:.2f}{f' ({m})' if m else ''}: {verdict} (best point {_x(best['x'])}: "
                          f"{best['mean_success']:.3f}, upper end {hi:.2f}).")
+    for m, e in c.get("extrapolation", {}).items():
+        lines += ["", trend.sentence(e, c["x_label"], m)]
     return "\n".join(lines) + "\n"
 
 
@@ -110,7 +128,10 @@ def plot(c: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     series = _series(c)
+    trends = c.get("extrapolation", {})
     fig, ax = plt.subplots(figsize=(8.0, 4.0))
+    if trends:  # a trend in log2 budget reads as a straight-ish line on a log2 axis
+        ax.set_xscale("log", base=2)
     if len(series) == 1:  # one model: its tasks as thin lines beneath the mean
         pts = next(iter(series.values()))
         for t in c["tasks"]:
@@ -120,8 +141,8 @@ def plot(c: dict, path: Path) -> None:
     span = max(p["x"] for p in c["points"]) - min(p["x"] for p in c["points"]) or 1.0
     for i, (m, pts) in enumerate(series.items()):
         color = "black" if len(series) == 1 else f"C{i}"
-        dx = (i - (len(series) - 1) / 2) * 0.012 * span
-        xs = [p["x"] + dx for p in pts]
+        shift = (i - (len(series) - 1) / 2) * 0.012
+        xs = [p["x"] * 2 ** shift if trends else p["x"] + shift * span for p in pts]
         means = [p["mean_success"] for p in pts]
         lo = [max(0.0, v - p["pooled"]["ci95"][0]) for v, p in zip(means, pts)]
         hi = [max(0.0, p["pooled"]["ci95"][1] - v) for v, p in zip(means, pts)]
@@ -129,6 +150,18 @@ def plot(c: dict, path: Path) -> None:
                     label=f"{m + ': ' if m else ''}mean (95% Wilson)")
         for x, p in zip(xs, pts):
             ax.scatter([x] * len(p["seed_means"]), p["seed_means"], color=color, s=12, alpha=0.5, zorder=3)
+        if m in trends:
+            e = trends[m]
+            last = e["budgets"][-1]
+            reach = e["x_at_target"] if e["x_at_target"] is not None else math.inf
+            fx, fy, fy_tasks = trend.curve_points(e, min(max(reach * 1.2, 4 * last), 64 * last))
+            name = m + ": " if m else ""
+            ax.plot(fx, fy, color=color, ls="--", lw=1, label=f"{name}trend of the mean (extrapolated)")
+            if fy_tasks is not None:
+                ax.plot(fx, fy_tasks, color=color, ls=":", lw=1.2, label=f"{name}mean of the per-task trends")
+            nb = e["next_budget"]
+            ax.errorbar([nb["x"]], [nb["success"]], yerr=[[nb["success"] - nb["ci95"][0]], [nb["ci95"][1] - nb["success"]]],
+                        color=color, fmt="x", capsize=3, alpha=0.7, label=f"{name}trend's prediction at 2x the last budget")
     if c["target"] is not None:
         ax.axhline(c["target"], color="tab:red", ls="--", lw=1, label=f"target {c['target']:.2f}")
     ax.set_xlabel(c["x_label"])
@@ -162,8 +195,14 @@ def add_parser(sub) -> None:
                    "one series per model on the same axes")
     s.add_argument("--x-label", default="budget", help="what X is, for the table and the plot")
     s.add_argument("--target", type=float, default=None, help="a success target to draw and check against")
+    s.add_argument("--extrapolate", action="store_true",
+                   help="fit logit(success) linear in log2(budget) per series and report the budget that meets "
+                   "--target (95%% cluster bootstrap over seeds and episodes) and the prediction at twice the "
+                   "last budget: a planning figure, not a result")
+    s.add_argument("--resamples", type=int, default=trend.RESAMPLES,
+                   help="bootstrap resamples of --extrapolate (seeded, so a rerun gives the same interval)")
     s.add_argument("--out", required=True, help="output directory (curve.json, curve.md, curve.png)")
 
 
 def run(args) -> int:
-    return run_command("curve", lambda: curve(args.point, args.x_label, args.target), args.out, markdown, plot)
+    return run_command("curve", lambda: curve(args.point, args.x_label, args.target, args.extrapolate, args.resamples), args.out, markdown, plot)
