@@ -107,3 +107,12 @@ def test_the_cli_writes_the_trend_to_json_markdown_and_a_log2_plot(tmp_path, cap
     assert main(["curve", "--extrapolate", "--target", "0.9", "--point", f"1000={tmp_path / 's1000_*'}",
                  "--out", str(out)]) == 2
     assert "at least two different budgets" in capsys.readouterr().err
+
+
+def test_a_task_at_zero_at_the_first_budget_gets_a_finite_moderate_slope():
+    """0/60 then 5/60 separates the data (the plain maximum-likelihood slope is infinite); with
+    the half-count correction the fit predicts a modest rise at the next budget, not a jump."""
+    pts = [_point(2000, [{"peg": (0, 20)}] * 3), _point(8000, [{"peg": (2, 20)}, {"peg": (2, 20)}, {"peg": (1, 20)}])]
+    e = extrapolate(pts, 0.75, ["peg"], resamples=200)
+    assert 0 < e["per_task"]["tasks"]["peg"]["b"] < 5
+    assert 5 / 60 < e["per_task"]["next_budget"]["success"] < 0.4

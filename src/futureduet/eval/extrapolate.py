@@ -7,8 +7,9 @@ form of learning curves read on a log axis,
     logit(success) = a + b * log2(budget),
 
 fitted by maximum likelihood to every training seed's pooled episodes at every measured budget
-(one binomial observation per seed: the seed's mean success over tasks times its episodes). So
-`b` is the gain in log-odds per doubling of the budget. Its uncertainty comes from a two-stage
+(one binomial observation per seed: the seed's mean success over tasks times its episodes), with
+half a success and half a failure added to each observation so that a rate of 0 or 1 at some
+budget keeps the slope finite. So `b` is the gain in log-odds per doubling of the budget. Its uncertainty comes from a two-stage
 (cluster) bootstrap: at each budget the training seeds are resampled with replacement, then each
 resampled seed's successes are redrawn from a binomial at its own rate, and the fit is repeated.
 That sees both the evaluation noise (episodes) and the seed-to-seed spread, which is often the
@@ -55,7 +56,10 @@ class ExtrapolationError(ValueError):
 
 
 def _fit(t: np.ndarray, k: np.ndarray, n: np.ndarray) -> tuple[float, float]:
-    """Maximum-likelihood (a, b) of logit(p) = a + b t for k successes of n at each t."""
+    """Maximum-likelihood (a, b) of logit(p) = a + b t for k successes of n at each t, with half a
+    success and half a failure added to each observation (the Haldane-Anscombe correction): a task
+    at 0/60 at one budget and 5/60 at the next is otherwise fitted with an infinite slope."""
+    k, n = k + 0.5, n + 1.0
     def nll(theta):
         z = theta[0] + theta[1] * t
         return -float(np.sum(k * log_expit(z) + (n - k) * log_expit(-z)))
@@ -202,7 +206,7 @@ def _where(e: dict, target: float, x_label: str, never: str) -> str:
     lo, hi = e["x_at_target_ci95"]
     if e["x_at_target"] is None:
         return f"{never} (95% bootstrap interval of the budget [{_budget(lo)}, {_budget(hi)}])"
-    return (f"meets {target:.2f} at ~{_budget(e['x_at_target'])} {x_label} (95% bootstrap interval "
+    return (f"meets {target:.3g} at ~{_budget(e['x_at_target'])} {x_label} (95% bootstrap interval "
             f"[{_budget(lo)}, {_budget(hi)}]; never in {e['never_share']:.1%} of resamples)")
 
 
