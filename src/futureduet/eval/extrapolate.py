@@ -229,6 +229,6 @@ def sentence(e: dict, x_label: str, model: str = "") -> str:
         pt = e["per_task"]
         gains = ", ".join(f"{t} {v['gain_per_doubling_at_last'] * 100:+.1f}" for t, v in pt["tasks"].items())
         lines.append(f"* Mean of the per-task trends (pooled episodes, binomial bootstrap): "
-                     f"{_where(pt, e['target'], x_label, 'the tasks that do not move cap the mean below it: never reached')}; "
+                     f"{_where(pt, e['target'], x_label, 'the task trends level off below it (tasks stuck or falling): never reached')}; "
                      f"{_predicted(pt)}. Points per doubling at {e['budgets'][-1]:g}: {gains}.")
     return "\n".join(lines)
