@@ -40,7 +40,7 @@ def main() -> None:
     args = p.parse_args()
 
     rng = np.random.default_rng(0)
-    z = lambda x: args.a + args.b * math.log2(x / 4000.0)  # noqa: E731
+    z = lambda x: args.a + args.b * math.log2(x / 4000.0)
     x_next = 2 * max(args.budgets)
     truth = float(expit(z(x_next)))
     hits = {"mean_trend": 0, "per_task_trend": 0}
