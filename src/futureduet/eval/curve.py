@@ -160,7 +160,7 @@ def plot(c: dict, path: Path) -> None:
             if fy_tasks is not None:
                 ax.plot(fx, fy_tasks, color=color, ls=":", lw=1.2, label=f"{name}mean of the per-task trends")
             nb = e["next_budget"]
-            ax.errorbar([nb["x"]], [nb["success"]], yerr=[[nb["success"] - nb["ci95"][0]], [nb["ci95"][1] - nb["success"]]],
+            ax.errorbar([nb["x"] * 2 ** shift], [nb["success"]], yerr=[[nb["success"] - nb["ci95"][0]], [nb["ci95"][1] - nb["success"]]],
                         color=color, fmt="x", capsize=3, alpha=0.7, label=f"{name}trend's prediction at 2x the last budget")
     if c["target"] is not None:
         ax.axhline(c["target"], color="tab:red", ls="--", lw=1, label=f"target {c['target']:.2f}")
