@@ -142,7 +142,8 @@ def plot(c: dict, path: Path) -> None:
     for i, (m, pts) in enumerate(series.items()):
         color = "black" if len(series) == 1 else f"C{i}"
         shift = (i - (len(series) - 1) / 2) * 0.012
-        xs = [p["x"] * 2 ** shift if trends else p["x"] + shift * span for p in pts]
+        doublings = shift * 4  # on the log2 axis: ~0.05 of a doubling between series
+        xs = [p["x"] * 2 ** doublings if trends else p["x"] + shift * span for p in pts]
         means = [p["mean_success"] for p in pts]
         lo = [max(0.0, v - p["pooled"]["ci95"][0]) for v, p in zip(means, pts)]
         hi = [max(0.0, p["pooled"]["ci95"][1] - v) for v, p in zip(means, pts)]
@@ -160,10 +161,10 @@ def plot(c: dict, path: Path) -> None:
             if fy_tasks is not None:
                 ax.plot(fx, fy_tasks, color=color, ls=":", lw=1.2, label=f"{name}mean of the per-task trends")
             nb = e["next_budget"]
-            ax.errorbar([nb["x"] * 2 ** shift], [nb["success"]], yerr=[[nb["success"] - nb["ci95"][0]], [nb["ci95"][1] - nb["success"]]],
+            ax.errorbar([nb["x"] * 2 ** doublings], [nb["success"]], yerr=[[nb["success"] - nb["ci95"][0]], [nb["ci95"][1] - nb["success"]]],
                         color=color, fmt="x", capsize=3, alpha=0.7, label=f"{name}trend's prediction at 2x the last budget")
     if c["target"] is not None:
-        ax.axhline(c["target"], color="tab:red", ls="--", lw=1, label=f"target {c['target']:.2f}")
+        ax.axhline(c["target"], color="tab:red", ls="--", lw=1, label=f"target {c['target']:.3g}")
     ax.set_xlabel(c["x_label"])
     ax.set_ylabel("success")
     ax.set_ylim(0, 1.05)
