@@ -24,6 +24,7 @@ WristEncoderKind = Literal["online", "teacher"]
 OnlineWristArch = Literal["tubelet_vit", "spatial_softmax"]
 CodecKind = Literal["pixel", "wan_vae"]
 OffsetSampling = Literal["sampled", "fixed"]
+BlindViews = Literal["none", "main", "wrist", "all"]
 TeacherKind = Literal["vjepa2", "vjepa2_1", "tiny_vjepa2"]
 MAIN_TARGETS = ("rgb", "mask", "skeleton")
 
@@ -101,6 +102,11 @@ class ActionDiTConfig:
     # be read from the views (a remedy for policies that copy the state; docs/recipe.md). 0 = off
     # (the paper and Fast-WAM); deployment always sees the state.
     state_dropout: float = 0.0
+    # A control, not a recipe: the camera views whose inputs are replaced by zeros, in training and
+    # at deployment, so the chunk is read from prompt and state alone ("all") or without one view.
+    # "main" zeroes the context latents (in the unified pathway the tiled wrist frame with them),
+    # "wrist" the separate wrist frames. It measures how much success the views give (docs/recipe.md).
+    blind_views: BlindViews = "none"
 
 
 @dataclass(frozen=True)
@@ -361,6 +367,13 @@ class FutureDuetConfig:
             errs.append(f"main_targets has unknown entries {bad}; valid: {list(MAIN_TARGETS)}")
         if not 0.0 <= self.action.state_dropout < 1.0:
             errs.append(f"action.state_dropout must be in [0, 1) (0 = off), got {self.action.state_dropout}")
+        if self.action.blind_views not in ("none", "main", "wrist", "all"):
+            errs.append(f"action.blind_views must be none, main, wrist or all, got {self.action.blind_views!r}")
+        elif self.action.blind_views == "wrist" and not self.separate_wrist:
+            errs.append(
+                "action.blind_views='wrist' needs the separate wrist pathway (wrist.pathway="
+                f"{self.wrist.pathway!r}: the unified pathway tiles the wrist into the main view; use 'main' or 'all')"
+            )
         if self.action.scene_keypoints < 0:
             errs.append(f"action.scene_keypoints must be >= 0 (0 = off), got {self.action.scene_keypoints}")
         if self.video.inner_dim != self.action.num_attention_heads * self.action.attention_head_dim:

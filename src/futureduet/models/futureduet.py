@@ -127,6 +127,16 @@ class FutureDuet(CheckpointMixin, nn.Module):
             proprio = proprio * keep_state.to(proprio.dtype).unsqueeze(-1)
         return torch.cat([text, proprio.unsqueeze(1)], dim=1)
 
+    def _blind(self, ctx_latents: torch.Tensor, wrist_images: torch.Tensor | None):
+        """The blind control (action.blind_views): the named views' inputs as zeros. A constant
+        input carries no information, so the action expert reads only what the rest gives it."""
+        blind = self.cfg.action.blind_views
+        if blind in ("main", "all"):
+            ctx_latents = torch.zeros_like(ctx_latents)
+        if blind in ("wrist", "all") and wrist_images is not None:
+            wrist_images = torch.zeros_like(wrist_images)
+        return ctx_latents, wrist_images
+
     def _prefill(self, ctx_latents: torch.Tensor, text_ctx: torch.Tensor):
         """Context frame(s) through all VideoDiT blocks. Returns per-block (k, v) of the context
         tokens, per-block cross-attention K/V of the text context, and H^m (B, Lc, D_v)."""
@@ -271,8 +281,9 @@ class FutureDuet(CheckpointMixin, nn.Module):
         if c.action.state_dropout > 0:  # drawn last, so a run without it keeps its random stream
             keep_state = (torch.rand(b, generator=generator, device="cpu") >= c.action.state_dropout).to(dev)
         text_ctx = self._text_context(batch["text_embeds"], batch["text_mask"], batch["state"], keep_state)
+        ctx, wrist = self._blind(ctx, batch.get("wrist_images"))  # the future stays the target
         ctx_kv, text_kv, h_m = self._prefill(ctx, text_ctx)
-        s_task, _, c_duet, h_w = self._states(h_m, batch.get("wrist_images"))
+        s_task, _, c_duet, h_w = self._states(h_m, wrist)
         act_kv = self._action_context(text_ctx, c_duet, h_m)
 
         vd = self.video_dit
@@ -366,13 +377,13 @@ class FutureDuet(CheckpointMixin, nn.Module):
         c = self.cfg
         check_observation(c, obs)
         num_steps = num_steps or c.num_inference_steps
-        ctx = self.encode_observation(obs)
+        ctx, wrist = self._blind(self.encode_observation(obs), obs.get("wrist_images"))
         b, dev = ctx.shape[0], ctx.device
         text_ctx = self._text_context(obs["text_embeds"], obs["text_mask"], obs["state"])
         ctx_kv, text_kv, h_m = self._prefill(ctx, text_ctx)
         if self._kv_edit is not None:
             ctx_kv = self._kv_edit.apply(ctx_kv, self.main_view_token_mask().to(dev))
-        _, _, c_duet, _ = self._states(h_m, obs.get("wrist_images"))
+        _, _, c_duet, _ = self._states(h_m, wrist)
         act_kv = self._action_context(text_ctx, c_duet, h_m)
         if noise is None:
             noise = torch.randn(b, c.horizon, c.action_dim, device=dev)
