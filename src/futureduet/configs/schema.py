@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, get_args
 
 WristPathway = Literal["none", "unified", "separate"]
 WristTarget = Literal["none", "rgb", "latent"]
@@ -367,7 +367,7 @@ class FutureDuetConfig:
             errs.append(f"main_targets has unknown entries {bad}; valid: {list(MAIN_TARGETS)}")
         if not 0.0 <= self.action.state_dropout < 1.0:
             errs.append(f"action.state_dropout must be in [0, 1) (0 = off), got {self.action.state_dropout}")
-        if self.action.blind_views not in ("none", "main", "wrist", "all"):
+        if self.action.blind_views not in get_args(BlindViews):
             errs.append(f"action.blind_views must be none, main, wrist or all, got {self.action.blind_views!r}")
         elif self.action.blind_views == "wrist" and not self.separate_wrist:
             errs.append(
