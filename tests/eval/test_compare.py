@@ -153,6 +153,11 @@ def test_over_seeds_is_welchs_t_interval_on_the_seed_means(tmp_path):
     md = (tmp_path / "sum" / "summary.md").read_text()
     assert "| +0.450 [" in md and "] no |" in md and "1 cells with >= 2 seeds per model" in md
     assert f"] no | {d['over_seeds']['seeds_to_separate']} |" in md  # the planning column
+    # Unequal seed counts are printed per model, in column order (2 seeds of a, 1 of b), not as a sorted set.
+    assert main(["compare", "--model", f"a={tmp_path / 'a*'}", "--model", f"b={tmp_path / 'b0'}",
+                 "--out", str(tmp_path / "cmp21")]) == 0
+    assert main(["summary", "--cell", f"uneven={tmp_path / 'cmp21'}", "--out", str(tmp_path / "sum21")]) == 0
+    assert "| uneven | 1 | 2/1 |" in (tmp_path / "sum21" / "summary.md").read_text()
     # A compare.json from before the planning figure: the summary recomputes it from the seed means.
     old = json.loads((tmp_path / "cmp" / "compare.json").read_text())
     del old["differences"]["a - b"]["over_seeds"]["seeds_to_separate"]

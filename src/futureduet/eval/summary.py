@@ -98,7 +98,8 @@ def _seeds_to_separate(w: dict | None) -> str:
 def markdown(s: dict) -> str:
     a, b = s["models"]
     lines = [f"### {s['pair']}, every comparison", "",
-             ("Mean success over tasks ± sd over training seeds, [pooled 95% Wilson interval], "
+             ("Seeds: training seeds per model (A/B in the models' column order where they differ). "
+              "Mean success over tasks ± sd over training seeds, [pooled 95% Wilson interval], "
               "successes/episodes; difference of mean success with its 95% interval (Newcombe per task, "
               "combined; evaluation noise only), from each cell's compare.json; over seeds: Welch's t "
               "interval on the training seeds' mean successes (seed spread included; - with fewer than 2 "
@@ -109,8 +110,8 @@ def markdown(s: dict) -> str:
               "| seeds to separate |"),
              "|---|---:|---:|---:|---:|---:|---|---|---:|"]
     for r in s["cells"]:
-        seeds = {v["seeds"] for v in r["models"].values()}
-        lines.append(f"| {r['cell']} | {r['tasks']} | {'/'.join(str(x) for x in sorted(seeds))} | "
+        na, nb = r["models"][a]["seeds"], r["models"][b]["seeds"]  # per model, in column order where they differ
+        lines.append(f"| {r['cell']} | {r['tasks']} | {na if na == nb else f'{na}/{nb}'} | "
                      f"{_model(r['models'][a])} | {_model(r['models'][b])} | "
                      f"{_signed(r['mean_diff'])} [{_signed(r['ci95'][0])}, {_signed(r['ci95'][1])}] | "
                      f"{'yes' if r['separated'] else 'no'} | {_over_seeds(r.get('over_seeds'))} | "
