@@ -35,6 +35,26 @@ def test_pooled_cells_seed_spread_and_separation(tmp_path):
     assert d["mean_diff"] == pytest.approx(((0.8 - 0.0) + (1.0 - 0.2)) / 2) and d["separated"]
 
 
+def test_the_plot_marks_each_training_seed_on_its_models_mean_bar(tmp_path):
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import PathCollection
+
+    from futureduet.eval.compare import figure
+
+    _results(tmp_path / "a0", {"push": [True] * 9 + [False], "drawer": [True] * 10})
+    _results(tmp_path / "a1", {"push": [True] * 7 + [False] * 3, "drawer": [True] * 10})
+    _results(tmp_path / "b0", {"push": [False] * 10, "drawer": [True] * 2 + [False] * 8})
+    c = compare([("a", str(tmp_path / "a*")), ("b", str(tmp_path / "b0"))])
+    fig = figure(c)
+    dots = [col.get_offsets() for col in fig.axes[0].collections if isinstance(col, PathCollection)]
+    plt.close(fig)
+    assert len(dots) == 1  # model a has two seeds; b has one, so no dots for it
+    assert sorted(dots[0][:, 1]) == pytest.approx(sorted(c["models"]["a"]["seed_means"]))
+    assert sorted(dots[0][:, 1]) == pytest.approx([0.85, 0.95])
+    bar_x = fig.axes[0].patches[len(c["tasks"])].get_x() + fig.axes[0].patches[len(c["tasks"])].get_width() / 2
+    assert list(dots[0][:, 0]) == pytest.approx([bar_x, bar_x])  # on model a's "mean" bar
+
+
 def test_different_episodes_are_refused(tmp_path):
     _results(tmp_path / "a", {"push": [True, False]})
     _results(tmp_path / "b", {"push": [True, False]}, seeds={"push": [5, 6]})

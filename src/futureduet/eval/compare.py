@@ -292,7 +292,10 @@ def _power_line(d: dict, w: dict | None) -> str:
             "would separate this difference at 95%.")
 
 
-def plot(c: dict, path: Path) -> None:
+def figure(c: dict):
+    """The comparison's bar chart: per-task and mean success with Wilson intervals, and, where a
+    model has several training seeds, each seed's mean success as a dot on its mean bar (the
+    interval sees evaluation noise only; the dots show the seed spread it leaves out)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -309,13 +312,25 @@ def plot(c: dict, path: Path) -> None:
         lo = [rows[t]["ci95"][0] for t in c["tasks"]] + [c["models"][m]["pooled"]["ci95"][0]]
         hi = [rows[t]["ci95"][1] for t in c["tasks"]] + [c["models"][m]["pooled"]["ci95"][1]]
         err = np.clip([np.subtract(vals, lo), np.subtract(hi, vals)], 0, None)
-        ax.bar(x + (i - (len(names) - 1) / 2) * w, vals, w, yerr=err, capsize=3, label=m)
+        at = x + (i - (len(names) - 1) / 2) * w
+        ax.bar(at, vals, w, yerr=err, capsize=3, label=m)
+        seeds = c["models"][m]["seed_means"]
+        if len(seeds) > 1:
+            ax.scatter([at[-1]] * len(seeds), seeds, s=14, color="black", zorder=3,
+                       label="one training seed's mean" if i == 0 else None)
     ax.set_xticks(x, tasks, rotation=20, ha="right")
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("success (95% Wilson)")
     ax.set_title(f"{c['suite']} / {c['setting']}")
-    ax.legend()
+    ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)  # outside: never over a bar
     fig.tight_layout()
+    return fig
+
+
+def plot(c: dict, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig = figure(c)
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
