@@ -53,6 +53,11 @@ def test_the_plot_marks_each_training_seed_on_its_models_mean_bar(tmp_path):
     assert sorted(dots[0][:, 1]) == pytest.approx([0.85, 0.95])
     bar_x = fig.axes[0].patches[len(c["tasks"])].get_x() + fig.axes[0].patches[len(c["tasks"])].get_width() / 2
     assert list(dots[0][:, 0]) == pytest.approx([bar_x, bar_x])  # on model a's "mean" bar
+    # the one-seed model first: the dots' legend entry still appears, once
+    fig = figure(compare([("b", str(tmp_path / "b0")), ("a", str(tmp_path / "a*"))]))
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    plt.close(fig)
+    assert labels.count("one training seed's mean") == 1
 
 
 def test_different_episodes_are_refused(tmp_path):

@@ -306,6 +306,7 @@ def figure(c: dict):
     x = np.arange(len(tasks))
     w = 0.8 / len(names)
     fig, ax = plt.subplots(figsize=(1.4 * len(tasks) + 2, 3.6))
+    dot_label = "one training seed's mean"  # in the legend once, on the first model with dots
     for i, m in enumerate(names):
         rows = c["models"][m]["tasks"]
         vals = [rows[t]["success"] for t in c["tasks"]] + [c["models"][m]["mean_success"]]
@@ -316,8 +317,8 @@ def figure(c: dict):
         ax.bar(at, vals, w, yerr=err, capsize=3, label=m)
         seeds = c["models"][m]["seed_means"]
         if len(seeds) > 1:
-            ax.scatter([at[-1]] * len(seeds), seeds, s=14, color="black", zorder=3,
-                       label="one training seed's mean" if i == 0 else None)
+            ax.scatter([at[-1]] * len(seeds), seeds, s=14, color="black", zorder=3, label=dot_label)
+            dot_label = None
     ax.set_xticks(x, tasks, rotation=20, ha="right")
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("success (95% Wilson)")
